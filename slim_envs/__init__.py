@@ -1,0 +1,37 @@
+"""slim-bench: a reproducible dm_control tabletop manipulation benchmark.
+
+    env = slim_envs.make("carrot_in_bowl", condition="nominal", trial=0)   # dm_env environment
+    env = slim_envs.make_gym("carrot_in_bowl")                              # Gymnasium environment
+
+Headless rendering: MuJoCo needs a GL backend chosen before it is imported. When ``MUJOCO_GL`` is unset
+we choose ``egl`` (Mesa's software EGL works without a display); ``slim-envs doctor`` reports which
+backends work on this machine.
+"""
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from slim_envs.protocol import CONDITIONS, PROTOCOL_VERSION, TASKS  # noqa: E402
+
+
+def make(task: str, condition: str = "nominal", trial: int = 0, **opts):
+    """A dm_env environment for (task, condition); ``trial`` picks the layout. See ``slim_envs.env.make``."""
+    from slim_envs.env import make as _make
+    return _make(task, condition, trial, **opts)
+
+
+def make_gym(task: str, condition: str = "nominal", **opts):
+    """A Gymnasium environment; ``reset(seed=i)`` plays trial i. See ``slim_envs.gym_env.SlimGymEnv``."""
+    import gymnasium
+
+    from slim_envs.gym_env import env_id, register_all
+    from slim_envs.protocol import check_name
+    check_name("task", task, TASKS)
+    check_name("condition", condition, CONDITIONS)
+    register_all()
+    return gymnasium.make(env_id(task, condition), **opts)
+
+
+__all__ = ["CONDITIONS", "PROTOCOL_VERSION", "TASKS", "make", "make_gym"]

@@ -1,0 +1,166 @@
+"""`slim-envs`: the benchmark's command line. Run `slim-envs COMMAND --help` for each command."""
+from __future__ import annotations
+
+import argparse
+import sys
+
+import slim_envs  # noqa: F401  (sets the MUJOCO_GL default before anything imports mujoco)
+from slim_envs import protocol
+
+
+def _names(kind: str, text: str, valid: tuple[str, ...]) -> tuple[str, ...]:
+    """'all' or a comma-separated list, each checked against ``valid``."""
+    if text == "all":
+        return valid
+    names = tuple(n.strip() for n in text.split(",") if n.strip())
+    if not names:
+        raise ValueError(f"no {kind} given; valid: all, {', '.join(valid)}")
+    for n in names:
+        protocol.check_name(kind, n, valid)
+    return names
+
+
+def cmd_list(args) -> int:
+    from slim_envs.conditions import available_conditions
+    from slim_envs.tasks import available_tasks, get_task_class
+    print(f"protocol v{protocol.PROTOCOL_VERSION}: {protocol.TRIALS_PER_CELL} trials per task x condition")
+    print("tasks:")
+    for t in protocol.TASKS:
+        if t in available_tasks():
+            info = get_task_class(t).INFO
+            ms = ", ".join(f"{m.score:g} {m.name}" for m in info.milestones)
+            print(f"  {t:16s} horizon {info.horizon:4d}  \"{info.instruction}\"  milestones: {ms}")
+        else:
+            print(f"  {t:16s} (not implemented yet)")
+    print("conditions: " + ", ".join(c if c in available_conditions() else f"{c} (not implemented yet)"
+                                     for c in protocol.CONDITIONS))
+    print("policies: expert, random, noop, ws://HOST:PORT, package.module:factory, PREFIX:ARG "
+          "(registered prefixes: " + (", ".join(_prefixes()) or "none") + ")")
+    return 0
+
+
+def _prefixes() -> list[str]:
+    from slim_envs.policies.spec import registered_prefixes
+    return sorted(registered_prefixes())
+
+
+def cmd_render(args) -> int:
+    from slim_envs import pictures
+    from slim_envs.conditions import available_conditions
+    from slim_envs.tasks import available_tasks
+    tasks = _names("task", args.task, available_tasks())
+    conditions = _names("condition", args.condition, available_conditions())
+    if len(tasks) == 1 and len(conditions) == 1:
+        img = pictures.render_scene(tasks[0], conditions[0], args.trial, args.mode, args.size)
+    else:
+        img = pictures.contact_sheet(tasks, conditions, args.trial, args.mode, args.size)
+    print(f"wrote {pictures.save_png(args.out, img)} ({img.shape[1]}x{img.shape[0]})")
+    return 0
+
+
+def cmd_eval(args) -> int:
+    from slim_envs.conditions import available_conditions
+    from slim_envs.evaluation.results import markdown_table
+    from slim_envs.evaluation.runner import EvalConfig, run_eval
+    from slim_envs.tasks import available_tasks
+    if args.trials < 1:
+        raise ValueError(f"--trials must be >= 1, got {args.trials}")
+    if args.replan is not None and args.replan < 1:
+        raise ValueError(f"--replan must be >= 1, got {args.replan}")
+    cfg = EvalConfig(policy=args.policy, tasks=_names("task", args.tasks, available_tasks()),
+                     conditions=_names("condition", args.conditions, available_conditions()),
+                     trials=args.trials, out=args.out, workers=args.workers, replan=args.replan,
+                     policy_timeout_s=args.policy_timeout or None, record_actions=args.record_actions,
+                     render_mode=args.render_mode)
+    results = run_eval(cfg, show_progress=not args.quiet)
+    agg = results["aggregate"]
+    print(f"\npolicy {args.policy}" + (" (uses privileged observations)" if results["policy"].get("uses_privileged") else ""))
+    print(markdown_table(agg))
+    print(f"\nresults: {args.out}/results.json  table: {args.out}/results.md  episodes: {args.out}/episodes.jsonl")
+    if agg["errored_episodes"]:
+        print(f"{agg['errored_episodes']} episode(s) errored (scored 0); see the 'error' field in episodes.jsonl")
+    return 0
+
+
+def cmd_bench(args) -> int:
+    from slim_envs import bench
+    return bench.main(args.task, args.steps, args.repeats)
+
+
+def cmd_doctor(args) -> int:
+    from slim_envs import doctor
+    return doctor.main()
+
+
+def cmd_assets(args) -> int:
+    from slim_envs.assets_gen.__main__ import main as assets_main
+    return assets_main(["--check"] if args.check else [])
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="slim-envs", description="slim-bench: a reproducible dm_control tabletop "
+                                "manipulation benchmark (5 tasks x 4 conditions x 10 trials).")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    s = sub.add_parser("list", help="tasks, conditions and policy specs")
+    s.set_defaults(func=cmd_list)
+
+    s = sub.add_parser("render", help="render a scene (both views) or a contact sheet to PNG")
+    s.add_argument("--task", default="all", help="task id, comma list or 'all' (default all: a contact sheet)")
+    s.add_argument("--condition", default="nominal", help="condition, comma list or 'all'")
+    s.add_argument("--trial", type=int, default=0)
+    s.add_argument("--mode", choices=("fast", "pretty"), default="pretty", help="render mode (default pretty)")
+    s.add_argument("--size", type=int, default=224, help="image size in pixels")
+    s.add_argument("--out", required=True, help="output PNG path")
+    s.set_defaults(func=cmd_render)
+
+    s = sub.add_parser("eval", help="score a policy on the protocol")
+    s.add_argument("--policy", default="expert", help="expert, random, noop, ws://HOST:PORT, pkg.mod:factory, slim:CKPT")
+    s.add_argument("--tasks", default="all", help="comma list or 'all'")
+    s.add_argument("--conditions", default="all", help="comma list or 'all'")
+    s.add_argument("--trials", type=int, default=protocol.TRIALS_PER_CELL, help="trials per task x condition")
+    s.add_argument("--out", required=True, help="output directory (re-running resumes it)")
+    s.add_argument("--workers", type=int, default=1, help="worker processes on this machine")
+    s.add_argument("--replan", type=int, default=None, help="actions executed per chunk (default: whole chunk)")
+    s.add_argument("--policy-timeout", type=float, default=60.0, help="seconds per policy call (0: no limit)")
+    s.add_argument("--record-actions", action="store_true", help="save each episode's actions (for verify)")
+    s.add_argument("--render-mode", choices=("fast", "pretty"), default="fast")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
+    s.set_defaults(func=cmd_eval)
+
+    s = sub.add_parser("bench", help="environment speed: steps/s with and without rendering vs raw MuJoCo")
+    s.add_argument("--task", default="carrot_in_bowl")
+    s.add_argument("--steps", type=int, default=300)
+    s.add_argument("--repeats", type=int, default=3)
+    s.set_defaults(func=cmd_bench)
+
+    s = sub.add_parser("doctor", help="which headless GL backend works; versions")
+    s.set_defaults(func=cmd_doctor)
+
+    s = sub.add_parser("assets", help="regenerate the generated assets (or --check them against the manifest)")
+    s.add_argument("--check", action="store_true")
+    s.set_defaults(func=cmd_assets)
+
+    try:
+        from slim_envs.policies.server import add_serve_policy_parser
+        add_serve_policy_parser(sub)
+    except ImportError:   # websockets missing: the rest of the CLI still works
+        pass
+    return p
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (ValueError, FileNotFoundError, RuntimeError) as exc:
+        print(f"slim-envs {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted; re-run the same command to resume", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

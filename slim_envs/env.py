@@ -1,0 +1,129 @@
+"""The benchmark environment: a dm_control composer environment with the protocol's observation dict.
+
+``make(task, condition, trial)`` returns a :class:`SlimEnvironment` (a ``dm_env.Environment``). Every
+``reset`` replays the selected trial exactly (call ``set_trial`` to pick another), so the same
+(task, condition, trial) always gives the same bits, whatever ran before in the process.
+"""
+from __future__ import annotations
+
+import numpy as np
+import dm_env
+from dm_control import composer
+from dm_env import specs
+
+from slim_envs.arena import WORKSPACE_CAMERA
+from slim_envs.rendering import SceneRenderer
+from slim_envs.spec import ACTION_DIM, IMAGE_SIZE, PROPRIO_DIM
+
+
+def validate_action(action) -> np.ndarray:
+    """float32 (7,) clipped to [-1, 1]; raises ValueError naming the problem for bad input."""
+    try:
+        arr = np.asarray(action, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"action must be an array of {ACTION_DIM} numbers, got {type(action).__name__}: {exc}") from exc
+    if arr.shape != (ACTION_DIM,):
+        raise ValueError(f"action has shape {arr.shape}; expected ({ACTION_DIM},): "
+                         "delta position (3), delta rotation (3), gripper (1)")
+    bad = ~np.isfinite(arr)
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise ValueError(f"action contains a non-finite value ({arr[i]}) at index {i}")
+    return np.clip(arr, -1.0, 1.0).astype(np.float32)
+
+
+class SlimEnvironment(composer.Environment):
+    """composer.Environment whose observation is the protocol's dict (images, proprio, instruction,
+    privileged) rendered once per control step."""
+
+    def __init__(self, task, *, render: bool = True, image_size: int = IMAGE_SIZE, render_mode: str = "fast"):
+        self._render_enabled = render
+        self._image_size = image_size
+        self._render_mode = render_mode
+        self._renderer = None
+        super().__init__(task, time_limit=float("inf"), random_state=0, strip_singleton_obs_buffer_dim=True,
+                         raise_exception_on_physics_error=True, max_reset_attempts=1,
+                         recompile_mjcf_every_episode=False)   # the scene is fixed per (task, condition)
+
+    # composer calls this on every (re)compile; the renderer belongs to the compiled model.
+    def _recompile_physics_and_update_observables(self):
+        super()._recompile_physics_and_update_observables()
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        if self._render_enabled:
+            self._renderer = SceneRenderer(self.physics.model.ptr, self._image_size, self._image_size,
+                                           self._render_mode)
+
+    @property
+    def horizon(self) -> int:
+        return self.task.INFO.horizon
+
+    def set_trial(self, trial: int) -> None:
+        self.task.set_trial(trial)
+
+    def render_camera(self, camera: str) -> np.ndarray:
+        return self._renderer.render(self.physics.data.ptr, camera)
+
+    def _observation(self) -> dict:
+        task = self.task
+        obs = {}
+        if self._render_enabled:
+            obs["workspace_rgb"] = self.render_camera(WORKSPACE_CAMERA)
+            obs["wrist_rgb"] = self.render_camera(task.robot.wrist_camera)
+        obs["proprio"] = task.robot.proprio(self.physics)
+        obs["instruction"] = task.instruction
+        obs["privileged"] = task.privileged(self.physics)
+        return obs
+
+    def reset(self) -> dm_env.TimeStep:
+        ts = super().reset()
+        return ts._replace(observation=self._observation())
+
+    def step(self, action) -> dm_env.TimeStep:
+        if self._reset_next_step:
+            return self.reset()
+        ts = super().step(validate_action(action))
+        obs = self._observation()
+        if ts.last():
+            return ts._replace(observation=obs)
+        if self.task.steps >= self.horizon:   # time limit: truncation, discount stays 1
+            self._reset_next_step = True
+            return dm_env.truncation(ts.reward, obs, ts.discount)
+        return ts._replace(observation=obs)
+
+    def observation_spec(self):
+        size = self._image_size
+        spec = {}
+        if self._render_enabled:
+            spec["workspace_rgb"] = specs.Array((size, size, 3), np.uint8, name="workspace_rgb")
+            spec["wrist_rgb"] = specs.Array((size, size, 3), np.uint8, name="wrist_rgb")
+        spec["proprio"] = specs.Array((PROPRIO_DIM,), np.float32, name="proprio")
+        spec["instruction"] = specs.StringArray((), name="instruction")
+        return spec
+
+    def action_spec(self):
+        return specs.BoundedArray((ACTION_DIM,), np.float32, -1.0, 1.0, name="action")
+
+    def episode_summary(self) -> dict:
+        """Score, milestones (with the step first verified), steps and digests of the episode so far."""
+        task = self.task
+        return {"score": float(task.score), "milestones": dict(task.reached), "steps": int(task.steps),
+                "layout_digest": task.layout_digest, "final_state_digest": task.final_state_digest(self.physics)}
+
+    def close(self):
+        """Release the renderer and the physics; safe to call more than once."""
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        if getattr(self, "_physics", None) is not None:
+            super().close()
+
+
+def make(task: str, condition: str = "nominal", trial: int = 0, *, render: bool = True,
+         image_size: int = IMAGE_SIZE, render_mode: str = "fast", demo: bool = False) -> SlimEnvironment:
+    """Build the environment for one (task, condition); ``trial`` picks the layout and perturbation."""
+    from slim_envs.tasks import get_task_class
+    cls = get_task_class(task)
+    return SlimEnvironment(cls(trial=trial, condition=condition, demo=demo), render=render,
+                           image_size=image_size, render_mode=render_mode)

@@ -1,0 +1,1 @@
+"""Scoring any policy on the protocol: episodes, the parallel/resumable runner, results and tables."""

@@ -1,0 +1,134 @@
+"""One evaluation episode: a policy acting in one (task, condition, trial) until completion or horizon.
+
+Robust to bad policies: an exception, a non-finite or wrongly shaped chunk, or a call that exceeds the
+per-call timeout ends the episode with score 0 and the error recorded; the caller goes on.
+"""
+from __future__ import annotations
+
+import dataclasses
+import inspect
+import threading
+import time
+import traceback
+
+import numpy as np
+
+from slim_envs import protocol
+from slim_envs.policies.base import validate_chunk
+
+
+@dataclasses.dataclass(frozen=True, order=True)
+class EpisodeKey:
+    task: str
+    condition: str
+    trial: int
+
+    def as_id(self) -> str:
+        return f"{self.task}/{self.condition}/{self.trial}"
+
+
+class PolicyTimeout(RuntimeError):
+    pass
+
+
+def _reset_policy(policy, instruction: str, seed: int) -> None:
+    """reset(instruction, seed=...) where the policy takes a seed, else reset(instruction)."""
+    try:
+        params = inspect.signature(policy.reset).parameters
+    except (TypeError, ValueError):
+        params = {}
+    if "seed" in params or any(p.kind == p.VAR_KEYWORD for p in params.values()):
+        policy.reset(instruction, seed=seed)
+    else:
+        policy.reset(instruction)
+
+
+class _TimedCaller:
+    """Runs each policy call on a daemon thread and waits at most ``timeout_s`` for it.
+
+    A hung call cannot be killed in Python; its daemon thread is abandoned (it never blocks exit) and the
+    episode ends with a PolicyTimeout. The runner then builds a fresh policy for the next episode.
+    """
+
+    def __init__(self, timeout_s: float | None):
+        self.timeout_s = timeout_s
+
+    def __call__(self, fn, *args, **kwargs):
+        if not self.timeout_s:
+            return fn(*args, **kwargs)
+        box: dict = {}
+
+        def target():
+            try:
+                box["value"] = fn(*args, **kwargs)
+            except BaseException as exc:   # noqa: BLE001 - re-raised in the caller's thread
+                box["error"] = exc
+
+        thread = threading.Thread(target=target, name="policy-call", daemon=True)
+        thread.start()
+        thread.join(self.timeout_s)
+        if thread.is_alive():
+            raise PolicyTimeout(f"policy call exceeded the per-call timeout of {self.timeout_s:g} s")
+        if "error" in box:
+            raise box["error"]
+        return box["value"]
+
+
+def run_episode(env, policy, key: EpisodeKey, *, replan: int | None = None, policy_timeout_s: float | None = 60.0,
+                record_actions: bool = False, frame_callback=None) -> dict:
+    """Run one episode and return its record (see DESIGN.md section 4)."""
+    env.set_trial(key.trial)
+    call = _TimedCaller(policy_timeout_s)
+    policy_seed = protocol.policy_seed(key.task, key.trial, key.condition)
+    actions: list[np.ndarray] = []
+    policy_time = sim_time = 0.0
+    error = None
+    start = time.perf_counter()
+    t0 = time.perf_counter()
+    ts = env.reset()
+    sim_time += time.perf_counter() - t0
+    if frame_callback is not None:
+        frame_callback(ts.observation)
+    try:
+        t0 = time.perf_counter()
+        call(_reset_policy, policy, ts.observation["instruction"], policy_seed)
+        policy_time += time.perf_counter() - t0
+        while not ts.last():
+            t0 = time.perf_counter()
+            chunk = validate_chunk(call(policy.act, ts.observation))
+            policy_time += time.perf_counter() - t0
+            n = len(chunk) if replan is None else min(replan, len(chunk))
+            t0 = time.perf_counter()
+            for action in chunk[:n]:
+                ts = env.step(action)
+                if record_actions:
+                    actions.append(np.asarray(action, np.float32))
+                if frame_callback is not None:
+                    frame_callback(ts.observation)
+                if ts.last():
+                    break
+            sim_time += time.perf_counter() - t0
+    except Exception as exc:   # noqa: BLE001 - any policy failure scores 0 and is recorded
+        error = f"{type(exc).__name__}: {exc}"
+        if not isinstance(exc, PolicyTimeout):
+            error += "\n" + "".join(traceback.format_exception(exc)[-3:])
+    summary = env.episode_summary()
+    record = {
+        "task": key.task, "condition": key.condition, "trial": key.trial,
+        "seed": protocol.layout_seed(key.task, key.trial),
+        "perturbation_seed": protocol.perturbation_seed(key.task, key.trial, key.condition),
+        "policy_seed": policy_seed,
+        "score": 0.0 if error else summary["score"],
+        "milestones": summary["milestones"],
+        "steps": summary["steps"],
+        "wall_time_s": round(time.perf_counter() - start, 4),
+        "policy_time_s": round(policy_time, 4),
+        "sim_time_s": round(sim_time, 4),
+        "error": error,
+        "layout_digest": summary["layout_digest"],
+        "final_state_digest": summary["final_state_digest"],
+        "actions_path": None,
+    }
+    if record_actions:
+        record["_actions"] = np.stack(actions) if actions else np.zeros((0, 7), np.float32)
+    return record

@@ -1,0 +1,56 @@
+"""What a results file records about how it was produced: protocol, seeds, versions and hashes."""
+from __future__ import annotations
+
+import functools
+import hashlib
+import importlib.metadata
+import platform
+from pathlib import Path
+
+from slim_envs import protocol
+
+SEED_DOC = ("seed(ns, *parts) = uint64 little-endian of sha256('slim-bench/v1/' + '/'.join([ns, *parts]))[:8]; "
+            "layout: ('layout', task, trial); perturbation: ('perturbation', task, trial, condition); "
+            "policy: ('policy', task, trial, condition)")
+
+
+def _version(dist: str) -> str | None:
+    try:
+        return importlib.metadata.version(dist)
+    except importlib.metadata.PackageNotFoundError:
+        return None
+
+
+@functools.lru_cache(maxsize=1)
+def package_digest() -> str:
+    """sha256 over the benchmark's own source files (sorted by path), so a changed simulator shows."""
+    root = Path(__file__).resolve().parents[1]
+    h = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        h.update(str(path.relative_to(root)).encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()
+
+
+def asset_digest() -> str:
+    from slim_envs.assets_gen import assets_digest
+    return assets_digest()
+
+
+def protocol_block(tasks, conditions, trials: int, *, replan, render_mode: str, image_size: int) -> dict:
+    from slim_envs.tasks import get_task_class
+    return {
+        "version": protocol.PROTOCOL_VERSION,
+        "tasks": list(tasks),
+        "conditions": list(conditions),
+        "trials": int(trials),
+        "horizons": {t: get_task_class(t).INFO.horizon for t in tasks},
+        "seeds": SEED_DOC,
+        "replan": replan,
+        "render_mode": render_mode,
+        "image_size": image_size,
+        "package": {"name": "slim-bench", "version": _version("slim-bench"), "source_sha256": package_digest()},
+        "assets_sha256": asset_digest(),
+        "versions": {"mujoco": _version("mujoco"), "dm_control": _version("dm-control"), "numpy": _version("numpy"),
+                     "python": platform.python_version()},
+    }

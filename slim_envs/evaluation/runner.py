@@ -1,0 +1,214 @@
+"""The evaluation runner: a grid of episodes over worker processes, appended as they finish, resumable.
+
+Each episode depends only on its key (task, condition, trial): the environment replays the trial from
+its seeds and the policy is reset with the episode's policy seed. So results are identical whatever the
+worker count or the order episodes run in, and a re-run of the same command skips finished episodes.
+"""
+from __future__ import annotations
+
+import concurrent.futures
+import dataclasses
+import json
+import multiprocessing
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from slim_envs import protocol
+from slim_envs.evaluation.episode import EpisodeKey, run_episode
+from slim_envs.evaluation.provenance import protocol_block
+from slim_envs.evaluation.results import aggregate, markdown_table, sort_records
+
+
+@dataclasses.dataclass(frozen=True)
+class EvalConfig:
+    policy: str
+    tasks: tuple[str, ...]
+    conditions: tuple[str, ...]
+    trials: int
+    out: str
+    workers: int = 1
+    replan: int | None = None
+    policy_timeout_s: float | None = 60.0
+    record_actions: bool = False
+    render_mode: str = "fast"
+    image_size: int = 224
+
+    def keys(self) -> list[EpisodeKey]:
+        return [EpisodeKey(t, c, i) for t in self.tasks for c in self.conditions for i in range(self.trials)]
+
+    def run_identity(self) -> dict:
+        """What must match for episodes of an earlier run in the same directory to be reused."""
+        return {"policy": self.policy, "replan": self.replan, "render_mode": self.render_mode,
+                "image_size": self.image_size, "protocol": protocol.PROTOCOL_VERSION}
+
+
+# ---------------------------------------------------------------------------- worker side
+_WORKER: dict = {}
+
+
+def _worker_init(cfg: EvalConfig) -> None:
+    _WORKER.clear()
+    _WORKER.update(cfg=cfg, envs={}, policy=None)
+
+
+def _worker_policy():
+    from slim_envs.policies.spec import load_policy
+    if _WORKER["policy"] is None:
+        _WORKER["policy"] = load_policy(_WORKER["cfg"].policy)
+    return _WORKER["policy"]
+
+
+def _worker_run(key: EpisodeKey) -> dict:
+    from slim_envs.env import make
+    cfg: EvalConfig = _WORKER["cfg"]
+    envs = _WORKER["envs"]
+    if (key.task, key.condition) not in envs:
+        envs[(key.task, key.condition)] = make(key.task, key.condition, key.trial, render_mode=cfg.render_mode,
+                                               image_size=cfg.image_size)
+    env = envs[(key.task, key.condition)]
+    try:
+        policy = _worker_policy()
+    except Exception as exc:   # noqa: BLE001 - a policy that cannot load fails every episode, visibly
+        raise RuntimeError(f"could not load policy {cfg.policy!r}: {exc}") from exc
+    record = run_episode(env, policy, key, replan=cfg.replan, policy_timeout_s=cfg.policy_timeout_s,
+                         record_actions=cfg.record_actions)
+    if record.get("error"):
+        # A failed policy may be left in a broken state (a dead connection, a stuck thread): rebuild it.
+        try:
+            policy.close()
+        finally:
+            _WORKER["policy"] = None
+    actions = record.pop("_actions", None)
+    if actions is not None:
+        rel = Path("actions") / key.task / key.condition / f"{key.trial:03d}.npy"
+        path = Path(cfg.out) / rel
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".tmp.npy")
+        np.save(tmp, actions)
+        os.replace(tmp, path)
+        record["actions_path"] = str(rel)
+    return record
+
+
+# ---------------------------------------------------------------------------- main side
+def load_episodes(path: Path) -> list[dict]:
+    """Records of episodes.jsonl; a torn last line (an interrupted write) is dropped with a warning."""
+    if not path.exists():
+        return []
+    records = []
+    lines = path.read_text().splitlines()
+    for i, line in enumerate(lines):
+        if not line.strip():
+            continue
+        try:
+            records.append(json.loads(line))
+        except json.JSONDecodeError as exc:
+            if i == len(lines) - 1:
+                print(f"warning: dropping a torn last line of {path} (an interrupted run); it will be re-run",
+                      file=sys.stderr)
+                continue
+            raise ValueError(f"{path}:{i + 1} is not valid JSON ({exc}); fix or delete the line") from exc
+    return records
+
+
+def _write_json_atomic(path: Path, obj) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=1, sort_keys=False) + "\n")
+    os.replace(tmp, path)
+
+
+def _check_run_identity(out: Path, cfg: EvalConfig) -> None:
+    ident_path = out / "run.json"
+    ident = cfg.run_identity()
+    if ident_path.exists():
+        old = json.loads(ident_path.read_text())
+        if old != ident:
+            diff = {k: (old.get(k), v) for k, v in ident.items() if old.get(k) != v}
+            raise ValueError(f"{out} holds episodes of a different run ({diff}); use another --out "
+                             "or delete the directory")
+    else:
+        _write_json_atomic(ident_path, ident)
+
+
+def run_eval(cfg: EvalConfig, *, show_progress: bool = True) -> dict:
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    _check_run_identity(out, cfg)
+    episodes_path = out / "episodes.jsonl"
+    wanted = {k.as_id(): k for k in cfg.keys()}
+    done = {}
+    for rec in load_episodes(episodes_path):
+        rid = EpisodeKey(rec["task"], rec["condition"], int(rec["trial"])).as_id()
+        if rid in wanted:
+            done[rid] = rec
+    todo = [k for rid, k in wanted.items() if rid not in done]
+    # Rewrite the file without a torn line before appending to it.
+    if episodes_path.exists():
+        kept = load_episodes(episodes_path)
+        tmp = episodes_path.with_suffix(".jsonl.tmp")
+        tmp.write_text("".join(json.dumps(r) + "\n" for r in kept))
+        os.replace(tmp, episodes_path)
+
+    bar = _progress_bar(len(wanted), len(done), show_progress)
+    start = time.perf_counter()
+    with open(episodes_path, "a") as log:
+        def finish(rec: dict) -> None:
+            log.write(json.dumps(rec) + "\n")
+            log.flush()
+            os.fsync(log.fileno())
+            done[EpisodeKey(rec["task"], rec["condition"], rec["trial"]).as_id()] = rec
+            bar.update(1)
+            bar.set_postfix_str(f"{rec['task']}/{rec['condition']}/{rec['trial']} score={rec['score']}")
+
+        if cfg.workers <= 1:
+            _worker_init(cfg)
+            for key in todo:
+                finish(_worker_run(key))
+        else:
+            ctx = multiprocessing.get_context("spawn")   # fresh interpreters: no inherited GL or RNG state
+            with concurrent.futures.ProcessPoolExecutor(cfg.workers, mp_context=ctx, initializer=_worker_init,
+                                                        initargs=(cfg,)) as pool:
+                futures = [pool.submit(_worker_run, key) for key in todo]
+                for fut in concurrent.futures.as_completed(futures):
+                    finish(fut.result())
+    bar.close()
+    elapsed = time.perf_counter() - start
+    records = sort_records(list(done.values()))
+    results = build_results(cfg, records)
+    results["run"] = {"workers": cfg.workers, "episodes_run_now": len(todo), "wall_time_s": round(elapsed, 2)}
+    _write_json_atomic(out / "results.json", results)
+    (out / "results.md").write_text(markdown_table(results["aggregate"]) + "\n")
+    return results
+
+
+def build_results(cfg: EvalConfig, records: list[dict]) -> dict:
+    from slim_envs.policies.spec import load_policy
+    return {
+        "protocol": protocol_block(cfg.tasks, cfg.conditions, cfg.trials, replan=cfg.replan,
+                                   render_mode=cfg.render_mode, image_size=cfg.image_size),
+        "policy": _policy_metadata(cfg.policy, load_policy),
+        "per_episode": records,
+        "aggregate": aggregate(records),
+    }
+
+
+def _policy_metadata(spec: str, load_policy) -> dict:
+    meta = {"spec": spec}
+    try:
+        policy = load_policy(spec)
+        meta.update(policy.metadata())
+        meta["uses_privileged"] = bool(getattr(policy, "uses_privileged", False))
+        policy.close()
+    except Exception as exc:   # noqa: BLE001 - metadata is best effort; the episodes already record errors
+        meta["metadata_error"] = f"{type(exc).__name__}: {exc}"
+    return meta
+
+
+def _progress_bar(total: int, initial: int, enabled: bool):
+    from tqdm import tqdm
+    return tqdm(total=total, initial=initial, unit="ep", desc="eval", disable=not enabled, dynamic_ncols=True,
+                file=sys.stderr)

@@ -1,0 +1,90 @@
+"""Scripted expert for ``carrot_in_bowl``: approach, descend, grasp, lift, carry, lower, release, retreat.
+
+Reads ``privileged``: carrot_pos, carrot_quat (long axis = body +x, crown at -x), bowl_pos.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from slim_envs.experts.base import CLOSE, OPEN, Phase, ScriptedExpert, down_quat_with_yaw, quat_axis, wrap_half_turn
+
+APPROACH_Z = 0.12
+CARRY_Z = 0.16
+GRASP_DZ = -0.006         # tool centre this far below the carrot's origin height (the fingertips then wrap
+                          # below the root's equator without reaching the table)
+DROP_Z = 0.085            # tool centre height above the bowl bottom when releasing
+CROWN_OFFSET = 0.02       # grasp this far from the carrot's origin toward the thick crown end (m): the
+                          # root is widest there and its centre of mass sits 1.5 cm crown-ward
+LIFT_SPEED = 0.4          # fraction of the maximum step while lifting (a jerk shakes the carrot loose)
+CARRY_SPEED = 0.5
+CLOSE_MIN_STEPS = 10      # keep squeezing at least this long before lifting
+PINCH_OFFSET = -0.013     # the fingers close on a point 1.3 cm along the tool site's -y axis
+GRASP_JITTER = 0.004      # m, seeded noise on the grasp point (x, y)
+DROP_JITTER = 0.01        # m, seeded noise on where the carrot's centre is released over the bowl
+
+
+class CarrotInBowlExpert(ScriptedExpert):
+    task_id = "carrot_in_bowl"
+
+    def plan(self, obs: dict) -> list[Phase]:
+        _, tcp_quat = self.tcp(obs)
+        grasp_jitter = self.jitter(GRASP_JITTER) * np.array([1, 1, 0])
+        drop_jitter = self.jitter(DROP_JITTER) * np.array([1, 1, 0])
+        approach_z = APPROACH_Z + self.rng.uniform(-0.015, 0.015)
+        tcp_yaw = np.arctan2(*quat_axis(tcp_quat, 0)[1::-1])
+
+        def hold(o, key, fn):
+            """Freeze a target the first time it is asked for (so a moving object cannot drag it)."""
+            if key not in self.memory:
+                self.memory[key] = fn(o)
+            return self.memory[key]
+
+        def grasp_quat(o):
+            def yaw(oo):
+                axis = quat_axis(oo["privileged"]["carrot_quat"], 0)
+                want = np.arctan2(axis[1], axis[0]) + np.pi / 2      # close across the carrot
+                return down_quat_with_yaw(tcp_yaw + wrap_half_turn(want - tcp_yaw))   # the shorter turn
+            return hold(o, "grasp_quat", yaw)
+
+        def grasp_pose(o):
+            p = o["privileged"]
+            quat = grasp_quat(o)
+            point = np.asarray(p["carrot_pos"], float) - CROWN_OFFSET * quat_axis(p["carrot_quat"], 0) + grasp_jitter
+            point = point - PINCH_OFFSET * quat_axis(quat, 1) + np.array([0.0, 0.0, GRASP_DZ])
+            return point, quat
+
+        def at_height(fn, z):
+            def target(o):
+                point, quat = fn(o)
+                return np.array([point[0], point[1], z]), quat
+            return target
+
+        def carry_pose(o):
+            # Put the carrot's centre, not the tool centre, over the bowl: the pinch is off the carrot's
+            # middle, and a root released off-centre ends with one end on the rim. The offset is frozen at
+            # the start of the carry so a carrot swinging in the grasp does not shake the target.
+            p = o["privileged"]
+            offset = hold(o, "tcp_from_carrot", lambda oo: self.tcp(oo)[0] - np.asarray(oo["privileged"]["carrot_pos"], float))
+            point = np.asarray(p["bowl_pos"], float) + drop_jitter + offset * np.array([1, 1, 0])
+            return np.array([point[0], point[1], CARRY_Z]), grasp_quat(o)
+
+        def drop_pose(o):
+            point, quat = carry_pose(o)
+            return np.array([point[0], point[1], float(o["privileged"]["bowl_pos"][2]) + DROP_Z]), quat
+
+        grasped = lambda o: hold(o, "grasp", grasp_pose)
+        released = lambda o: hold(o, "release", self.tcp)
+        return [
+            Phase("approach", at_height(grasp_pose, approach_z), OPEN,
+                  lambda o, e: e.at_target(o, e.phases[0], 0.015), max_steps=120),
+            Phase("descend", grasp_pose, OPEN, lambda o, e: e.at_target(o, e.phases[1]), max_steps=60, speed=0.6),
+            Phase("close", grasped, CLOSE, lambda o, e: e.gripper_settled(o, min_steps=CLOSE_MIN_STEPS), max_steps=40),
+            Phase("lift", at_height(grasped, CARRY_Z), CLOSE, lambda o, e: e.tcp(o)[0][2] > CARRY_Z - 0.02,
+                  max_steps=80, speed=LIFT_SPEED),
+            Phase("carry", carry_pose, CLOSE, lambda o, e: e.at_target(o, e.phases[4], 0.015),
+                  max_steps=150, speed=CARRY_SPEED),
+            Phase("lower", drop_pose, CLOSE, lambda o, e: e.at_target(o, e.phases[5], 0.01), max_steps=60, speed=0.6),
+            Phase("release", released, OPEN, lambda o, e: e.gripper_closure(o) < 0.1, max_steps=20),
+            Phase("retreat", at_height(released, CARRY_Z), OPEN, lambda o, e: e.tcp(o)[0][2] > CARRY_Z - 0.02,
+                  max_steps=40),
+        ]

@@ -1,0 +1,48 @@
+"""Protocol version 1: tasks, conditions, and the documented seed derivation.
+
+Seeds are a stable hash, never Python's ``hash`` (salted per process) and never global RNG state:
+
+    seed(namespace, *parts) = int.from_bytes(sha256("slim-bench/v1/" + "/".join([namespace, *parts]))[:8], "little")
+
+- task-object layout of evaluation trial i:   seed("layout", task, str(i))
+- perturbation of trial i under a condition:  seed("perturbation", task, str(i), condition)
+- policy-side randomness of the episode:      seed("policy", task, str(i), condition)
+- demonstration j (never an evaluation trial): seed("demo-layout", task, str(j)) etc.
+
+Because the layout seed does not include the condition, trial i has the same object layout in every
+condition (paired twins); the perturbation draws from its own stream so it cannot shift the layout.
+"""
+from __future__ import annotations
+
+import hashlib
+
+PROTOCOL_VERSION = 1
+TASKS = ("carrot_in_bowl", "plate_stack", "toast_to_plate", "block_stack", "wipe_board")
+CONDITIONS = ("nominal", "background", "lighting", "distractor")
+TRIALS_PER_CELL = 10
+MILESTONE_SCORES = (0.0, 0.5, 1.0)
+
+
+def stable_seed(namespace: str, *parts: str) -> int:
+    """A 64-bit seed from a documented, process-independent hash of its parts."""
+    text = "/".join((f"slim-bench/v{PROTOCOL_VERSION}", namespace, *map(str, parts)))
+    return int.from_bytes(hashlib.sha256(text.encode("utf-8")).digest()[:8], "little")
+
+
+def layout_seed(task: str, trial: int, *, demo: bool = False) -> int:
+    return stable_seed("demo-layout" if demo else "layout", task, str(trial))
+
+
+def perturbation_seed(task: str, trial: int, condition: str, *, demo: bool = False) -> int:
+    return stable_seed("demo-perturbation" if demo else "perturbation", task, str(trial), condition)
+
+
+def policy_seed(task: str, trial: int, condition: str, *, demo: bool = False) -> int:
+    return stable_seed("demo-policy" if demo else "policy", task, str(trial), condition)
+
+
+def check_name(kind: str, name: str, valid: tuple[str, ...] | list[str]) -> str:
+    """Return ``name`` if valid, else raise a ValueError that lists the valid names."""
+    if name not in valid:
+        raise ValueError(f"unknown {kind} {name!r}; valid {kind}s: {', '.join(valid)}")
+    return name

@@ -1,0 +1,54 @@
+"""The small robot interface the tasks talk to, so another arm can be added later.
+
+A robot owns its MJCF entity, its cameras on the body, the mapping from the 7-D end-effector action to
+actuator commands, and its proprioception. Tasks never touch joints or actuators directly.
+"""
+from __future__ import annotations
+
+import abc
+
+import numpy as np
+
+
+class Robot(abc.ABC):
+    """An arm + hand driven by end-effector deltas (see ``slim_envs.spec`` for the action)."""
+
+    #: name of the camera on the hand, as the compiled model knows it
+    wrist_camera: str
+
+    @property
+    @abc.abstractmethod
+    def entity(self):
+        """The composer entity to attach to the arena."""
+
+    @abc.abstractmethod
+    def after_compile(self, physics) -> None:
+        """Cache indices into the compiled model (called whenever the model is (re)compiled)."""
+
+    @abc.abstractmethod
+    def initialize_episode(self, physics) -> None:
+        """Put the robot in its home pose, at rest, hand open. Deterministic: no randomness."""
+
+    @abc.abstractmethod
+    def set_action(self, physics, action: np.ndarray) -> None:
+        """Take one validated, clipped action (7,) at the start of a control step."""
+
+    @abc.abstractmethod
+    def before_substep(self, physics, substep: int) -> None:
+        """Update actuator commands before physics substep ``substep`` of the control step."""
+
+    @abc.abstractmethod
+    def proprio(self, physics) -> np.ndarray:
+        """float32 proprioception in the layout of ``slim_envs.spec.PROPRIO_LAYOUT``."""
+
+    @abc.abstractmethod
+    def tcp_pose(self, physics) -> tuple[np.ndarray, np.ndarray]:
+        """Tool-centre position (3,) and orientation matrix (3, 3) in the world frame."""
+
+    @abc.abstractmethod
+    def hand_geom_ids(self, physics) -> np.ndarray:
+        """Ids of every collision geom of the hand (for grasp and contact checks)."""
+
+    @abc.abstractmethod
+    def finger_geom_groups(self, physics) -> list[np.ndarray]:
+        """Collision geom ids per finger (for 'held between fingers' checks)."""

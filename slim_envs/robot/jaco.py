@@ -1,0 +1,162 @@
+"""dm_control's bundled Kinova Jaco arm + three-finger hand as the benchmark robot.
+
+Model changes we make (documented because they change behaviour from dm_control's defaults):
+- ``gravcomp="1"`` on every arm and hand body: velocity servos alone let the arm sag ~1 cm in 2 s.
+- The tool centre is the hand's ``pinchsite`` (+z along the fingers, x the closing axis).
+- Finger actuators: ``forcerange`` raised from 1 to FINGER_FORCE N m (the thumb, which opposes two
+  fingers, twice that) so light dishes and blocks can be held 10 cm out from the palm (1 N m,
+  dm_control's value, drops them) and the pinch is balanced.
+- A wrist camera on the hand, mounted beside the palm (perpendicular to the closing axis, so the
+  fingers do not block it), looking along the fingers.
+"""
+from __future__ import annotations
+
+import numpy as np
+import mujoco
+from dm_control.entities.manipulators import kinova
+
+from slim_envs.arena import lookat_xyaxes
+from slim_envs.robot.base import Robot
+from slim_envs.robot.controller import ControllerConfig, EndEffectorController
+from slim_envs.spec import MAX_DELTA_POS, MAX_DELTA_ROT, PROPRIO_DIM
+
+FINGER_OPEN, FINGER_CLOSED = 0.15, 1.35      # finger joint angle (rad) at -1 / +1 gripper action
+FINGER_FORCE = 2.0                            # N m per finger actuator
+FINGER_VMAX = 5.0                             # rad/s
+WRIST_CAMERA_FOVY = 75.0
+# Elbow-up home pose (arm joints 1-6, rad): tool centre ~(0, 0.40, 0.30) m, pointing straight down,
+# closing axis along world x. Found once with IK (see tests/test_robot.py, which re-derives the pose).
+HOME_QPOS = np.array([-1.4372, 2.7832, 4.6836, 0.4254, -1.4724, 0.5590])
+
+
+class JacoRobot(Robot):
+    """Jaco arm + hand behind the :class:`Robot` interface."""
+
+    wrist_camera = "jaco_arm/jaco_hand/wrist"
+
+    def __init__(self, controller: ControllerConfig = ControllerConfig()):
+        self._arm = kinova.JacoArm()
+        self._hand = kinova.JacoHand(use_pinch_site_as_tcp=True)
+        self._arm.attach(self._hand)
+        # The thumb (finger_1) opposes two fingers: twice their torque balances the pinch, so it does not
+        # push the object sideways out of the grasp.
+        for i, act in enumerate(self._hand.actuators):
+            force = FINGER_FORCE * (2.0 if i == 0 else 1.0)
+            act.forcerange = (-force, force)
+        self._add_wrist_camera()
+        self._controller_config = controller
+        self._controller: EndEffectorController | None = None
+        self._finger_target = FINGER_OPEN
+
+    def _add_wrist_camera(self) -> None:
+        # In the pinch-site frame: approach +z, closing axis x. Sit 7 cm to the side (-y, where no finger
+        # sweeps) and 9 cm back, looking at a point 6 cm beyond the fingertips' pinch point.
+        site = self._hand.tool_center_point
+        site_quat = np.asarray(site.quat, float)
+        site_pos = np.asarray(site.pos, float)
+        rot = np.empty(9)
+        mujoco.mju_quat2Mat(rot, site_quat)
+        rot = rot.reshape(3, 3)
+        cam_local, look_local = np.array([0.0, -0.075, -0.09]), np.array([0.0, 0.0, 0.06])
+        up_local = np.array([0.0, -1.0, 0.0])
+        pos = site_pos + rot @ cam_local
+        xyaxes = lookat_xyaxes(pos, site_pos + rot @ look_local, up=rot @ up_local)
+        site.parent.add("camera", name="wrist", pos=pos, xyaxes=xyaxes, fovy=WRIST_CAMERA_FOVY)
+
+    @property
+    def entity(self):
+        return self._arm
+
+    @property
+    def arm(self):
+        return self._arm
+
+    @property
+    def hand(self):
+        return self._hand
+
+    def after_compile(self, physics) -> None:
+        model = physics.model.ptr
+        # Gravity compensation is set on the compiled model: dm_control's MJCF schema rejects the
+        # attribute on nested bodies.
+        for part in (self._arm, self._hand):
+            for body in part.mjcf_model.find_all("body", exclude_attachments=True):
+                model.body_gravcomp[physics.bind(body).element_id] = 1.0
+        joints = physics.bind(self._arm.joints)
+        actuators = physics.bind(self._arm.actuators)
+        limited = np.asarray(joints.limited, bool) if joints.limited is not None else np.zeros(6, bool)
+        self._arm_qpos = np.asarray(joints.qposadr, int)
+        self._arm_dofs = np.asarray(joints.dofadr, int)
+        self._arm_act = np.asarray(actuators.element_id, int)
+        fingers = physics.bind(self._hand.joints)
+        self._finger_qpos = np.asarray(fingers.qposadr, int)
+        self._finger_dofs = np.asarray(fingers.dofadr, int)
+        self._finger_act = np.asarray(physics.bind(self._hand.actuators).element_id, int)
+        self._site = int(physics.bind(self._hand.tool_center_point).element_id)
+        self._controller = EndEffectorController(
+            self._controller_config, site_id=self._site, dof_ids=self._arm_dofs, qpos_ids=self._arm_qpos,
+            actuator_ids=self._arm_act, velocity_limits=np.asarray(actuators.ctrlrange)[:, 1].copy(),
+            joint_ranges=np.asarray(joints.range).copy(), joint_limited=limited)
+        hand_bodies = {int(physics.bind(b).element_id) for b in self._hand.mjcf_model.find_all("body")}
+        geom_body = model.geom_bodyid
+        collides = (model.geom_contype != 0) | (model.geom_conaffinity != 0)
+        self._hand_geoms = np.array([g for g in range(model.ngeom) if geom_body[g] in hand_bodies and collides[g]])
+        self._fingers = []
+        for i in (1, 2, 3):
+            bodies = {int(physics.bind(b).element_id) for b in self._hand.mjcf_model.find_all("body")
+                      if b.name in (f"b_finger_{i}", f"b_finger_tip_{i}")}
+            self._fingers.append(np.array([g for g in range(model.ngeom) if geom_body[g] in bodies and collides[g]]))
+
+    def initialize_episode(self, physics) -> None:
+        data = physics.data.ptr
+        data.qpos[self._arm_qpos] = HOME_QPOS
+        data.qpos[self._finger_qpos] = FINGER_OPEN
+        data.qvel[self._arm_dofs] = 0.0
+        data.qvel[self._finger_dofs] = 0.0
+        mujoco.mj_forward(physics.model.ptr, data)
+        self._controller.reset(physics.model.ptr, data)
+        self._finger_target = FINGER_OPEN
+        data.ctrl[self._finger_act] = 0.0
+
+    def set_action(self, physics, action: np.ndarray) -> None:
+        self._controller.set_delta(physics.data.ptr, action[0:3] * MAX_DELTA_POS, action[3:6] * MAX_DELTA_ROT)
+        self._finger_target = FINGER_OPEN + (float(action[6]) + 1.0) * 0.5 * (FINGER_CLOSED - FINGER_OPEN)
+
+    def before_substep(self, physics, substep: int) -> None:
+        model, data = physics.model.ptr, physics.data.ptr
+        if substep % self._controller.config.ik_every == 0:
+            self._controller.update(model, data)
+        err = self._finger_target - data.qpos[self._finger_qpos]
+        data.ctrl[self._finger_act] = np.clip(self._controller.config.finger_gain * err, -FINGER_VMAX, FINGER_VMAX)
+
+    def tcp_pose(self, physics) -> tuple[np.ndarray, np.ndarray]:
+        data = physics.data.ptr
+        return data.site_xpos[self._site].copy(), data.site_xmat[self._site].reshape(3, 3).copy()
+
+    @property
+    def controller(self) -> EndEffectorController:
+        return self._controller
+
+    def gripper_closure(self, physics) -> float:
+        q = physics.data.ptr.qpos[self._finger_qpos]
+        return float(np.clip((q.mean() - FINGER_OPEN) / (FINGER_CLOSED - FINGER_OPEN), 0.0, 1.0))
+
+    def proprio(self, physics) -> np.ndarray:
+        data = physics.data.ptr
+        quat = np.empty(4)
+        mujoco.mju_mat2Quat(quat, data.site_xmat[self._site])
+        if quat[0] < 0:
+            quat = -quat
+        out = np.empty(PROPRIO_DIM, np.float32)
+        out[0:3] = data.site_xpos[self._site]
+        out[3:7] = quat
+        out[7] = self.gripper_closure(physics)
+        out[8:14] = data.qpos[self._arm_qpos]
+        out[14:17] = data.qpos[self._finger_qpos]
+        return out
+
+    def hand_geom_ids(self, physics) -> np.ndarray:
+        return self._hand_geoms
+
+    def finger_geom_groups(self, physics) -> list[np.ndarray]:
+        return self._fingers

@@ -1,0 +1,32 @@
+"""Fixed facts of the observation and action interface (protocol version 1).
+
+Action, float32 (7,) in [-1, 1] (values outside are clipped; NaN/inf or another shape is an error):
+  [0:3] end-effector delta position in the world frame, scaled by MAX_DELTA_POS metres per control step
+  [3:6] end-effector delta rotation, axis-angle in the world frame, scaled by MAX_DELTA_ROT rad per step
+  [6]   gripper: -1 open ... +1 closed (a target finger closure, not a velocity)
+
+Observation (dict):
+  workspace_rgb  uint8 (224, 224, 3)  fixed camera looking at the table; row 0 is the top of the picture
+  wrist_rgb      uint8 (224, 224, 3)  camera on the hand
+  proprio        float32 (17,)        PROPRIO_LAYOUT below
+  instruction    str
+  privileged     dict of float arrays: task object poses and the like, for scripted experts/oracles only
+"""
+from __future__ import annotations
+
+CONTROL_HZ = 20                 # control steps per second
+CONTROL_DT = 1.0 / CONTROL_HZ   # seconds per control step
+ACTION_DIM = 7
+IMAGE_SIZE = 224
+MAX_DELTA_POS = 0.02            # metres per control step at |action| = 1 (0.4 m/s)
+MAX_DELTA_ROT = 0.15            # radians per control step at |action| = 1 (3 rad/s)
+
+# Proprioception: (name, start, stop). The end-effector is the hand's pinch site (tool centre point).
+PROPRIO_LAYOUT = (
+    ("ee_pos", 0, 3),           # metres, world frame
+    ("ee_quat", 3, 7),          # unit quaternion (w, x, y, z), world frame, sign fixed so w >= 0
+    ("gripper", 7, 8),          # 0 open ... 1 closed (mean finger closure)
+    ("arm_qpos", 8, 14),        # the 6 arm joint angles, radians
+    ("finger_qpos", 14, 17),    # the 3 finger joint angles, radians
+)
+PROPRIO_DIM = PROPRIO_LAYOUT[-1][2]

@@ -1,0 +1,292 @@
+"""Shared machinery of the tabletop tasks; a concrete task is one file implementing a few hooks.
+
+Hooks a task implements (see ``carrot_in_bowl.py`` for the pattern):
+- ``build_scene(self)``: create props and attach them to ``self.arena`` (before compile).
+- ``initialize_layout(self, physics, rng)``: place the task objects for this trial (after compile).
+- ``evaluate(self, physics) -> dict[str, bool]``: the task's named flags at this instant.
+- ``task_privileged(self, physics) -> dict``: extra privileged facts for experts (optional).
+
+The base class latches milestones (a milestone counts once it was verified at any step), derives the
+score (furthest milestone), terminates on full completion, and provides the privileged observation
+(task object poses), the layout digest and the final-state digest.
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+
+import mujoco
+import numpy as np
+from dm_control import composer
+from dm_env import specs
+
+from slim_envs import protocol
+from slim_envs.arena import TableArena
+from slim_envs.robot.jaco import JacoRobot
+from slim_envs.spec import ACTION_DIM, CONTROL_DT
+
+PHYSICS_TIMESTEP = 0.0025   # s; 20 substeps per 20 Hz control step (hand contacts use solref 0.01 = 4 steps)
+N_SUBSTEPS = int(round(CONTROL_DT / PHYSICS_TIMESTEP))
+
+
+@dataclasses.dataclass(frozen=True)
+class Milestone:
+    name: str          # the flag of ``evaluate`` that verifies it
+    score: float       # 0.5 or 1.0
+    hold_steps: int = 1   # consecutive control steps the flag must hold (e.g. "at rest", not a bounce)
+
+
+@dataclasses.dataclass(frozen=True)
+class TaskInfo:
+    id: str
+    instruction: str
+    horizon: int                         # control steps; well above the expert's median episode length
+    milestones: tuple[Milestone, ...]    # in increasing score; the last one is full completion
+
+
+class TableTask(composer.Task):
+    """A tabletop task with the Jaco robot, a fixed trial seed and latched milestones."""
+
+    INFO: TaskInfo
+
+    def __init__(self, *, trial: int = 0, condition=None, demo: bool = False):
+        from slim_envs.conditions import get_condition   # local: conditions import task helpers
+        self.arena = TableArena()
+        self.robot = JacoRobot()
+        self.arena.attach(self.robot.entity)
+        self._physics_options()
+        self.task_objects: dict[str, composer.Entity] = {}   # name -> free entity; define the layout
+        self._frames: dict[int, object] = {}                  # id(entity) -> its attachment frame
+        self.build_scene()
+        self._trial = trial
+        self._demo = demo
+        self.condition = get_condition(condition or "nominal")
+        self.condition.apply_to_scene(self, self.perturbation_rng())
+        self.set_timesteps(control_timestep=CONTROL_DT, physics_timestep=PHYSICS_TIMESTEP)
+        self._reset_episode_state()
+
+    # ----------------------------------------------------------------- hooks for concrete tasks
+    def build_scene(self) -> None:
+        raise NotImplementedError
+
+    def initialize_layout(self, physics, rng: np.random.Generator) -> None:
+        raise NotImplementedError
+
+    def evaluate(self, physics) -> dict[str, bool]:
+        raise NotImplementedError
+
+    def task_privileged(self, physics) -> dict[str, np.ndarray]:
+        return {}
+
+    # ----------------------------------------------------------------- configuration
+    def _physics_options(self) -> None:
+        opt = self.arena.mjcf_model.option
+        opt.timestep = PHYSICS_TIMESTEP
+        opt.cone = "elliptic"
+        opt.impratio = 10            # stiff friction: grasps do not slip while carrying
+        opt.noslip_iterations = 0    # impratio does the job at a fraction of noslip's cost
+
+    def add_object(self, name: str, entity: composer.Entity, free: bool = True) -> composer.Entity:
+        frame = self.arena.add_free_entity(entity) if free else self.arena.attach(entity)
+        self._frames[id(entity)] = frame
+        if free:
+            self.task_objects[name] = entity
+        return entity
+
+    def attach_free(self, entity: composer.Entity):
+        """Add a free-moving entity that is not a task object (e.g. a distractor); returns its frame."""
+        frame = self.arena.add_free_entity(entity)
+        self._frames[id(entity)] = frame
+        return frame
+
+    def collision_points(self, physics, entity) -> np.ndarray:
+        """(N, 3) points bounding an entity's collision geometry in its own frame: mesh vertices, and
+        the corners of primitives' bounding boxes."""
+        model = physics.model.ptr
+        points = []
+        for g in self.body_geoms(physics, entity):
+            rot = np.empty(9)
+            mujoco.mju_quat2Mat(rot, model.geom_quat[g])
+            rot = rot.reshape(3, 3)
+            if model.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH:
+                mesh = model.geom_dataid[g]
+                start, count = model.mesh_vertadr[mesh], model.mesh_vertnum[mesh]
+                local = model.mesh_vert[start:start + count]
+            else:
+                center, half = model.geom_aabb[g][:3], model.geom_aabb[g][3:]
+                local = center + np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * half
+            points.append(local @ rot.T + model.geom_pos[g])
+        return np.concatenate(points) if points else np.zeros((1, 3))
+
+    def rest_height(self, physics, entity) -> float:
+        """Height of an entity's origin when it stands upright on the table (lowest point at z=0), +1 mm."""
+        return -float(self.collision_points(physics, entity)[:, 2].min()) + 0.001
+
+    def footprint(self, physics, entity) -> float:
+        """Horizontal radius of an entity's collision geometry around its origin."""
+        return float(np.linalg.norm(self.collision_points(physics, entity)[:, :2], axis=1).max())
+
+    @property
+    def root_entity(self):
+        return self.arena
+
+    @property
+    def trial(self) -> int:
+        return self._trial
+
+    @property
+    def instruction(self) -> str:
+        return self.INFO.instruction
+
+    def set_trial(self, trial: int) -> None:
+        """Select the trial replayed by every following reset (the model is unchanged)."""
+        self._trial = int(trial)
+
+    def layout_rng(self) -> np.random.Generator:
+        return np.random.default_rng(protocol.layout_seed(self.INFO.id, self._trial, demo=self._demo))
+
+    def perturbation_rng(self) -> np.random.Generator:
+        return np.random.default_rng(
+            protocol.perturbation_seed(self.INFO.id, self._trial, self.condition_name, demo=self._demo))
+
+    @property
+    def condition_name(self) -> str:
+        return getattr(self, "condition", None).name if getattr(self, "condition", None) else "nominal"
+
+    def action_spec(self, physics):
+        return specs.BoundedArray((ACTION_DIM,), np.float32, -1.0, 1.0, name="action")
+
+    # ----------------------------------------------------------------- composer callbacks
+    def after_compile(self, physics, random_state):
+        self.robot.after_compile(physics)
+        model = physics.model.ptr
+        self._object_qpos = {name: int(physics.bind(self._free_joint(ent)).qposadr)
+                             for name, ent in self.task_objects.items()}
+        self._object_dof = {name: int(physics.bind(self._free_joint(ent)).dofadr)
+                            for name, ent in self.task_objects.items()}
+        self._geoms_of_body_tree = {}
+
+    def _free_joint(self, entity):
+        return self._frames[id(entity)].freejoint
+
+    def initialize_episode(self, physics, random_state):
+        self._reset_episode_state()
+        self.robot.initialize_episode(physics)
+        self.initialize_layout(physics, self.layout_rng())
+        mujoco.mj_forward(physics.model.ptr, physics.data.ptr)
+        self.layout_digest = self._compute_layout_digest(physics)
+        self.condition.initialize_episode(self, physics, self.perturbation_rng())
+        mujoco.mj_forward(physics.model.ptr, physics.data.ptr)
+
+    def before_step(self, physics, action, random_state):
+        self.robot.set_action(physics, action)
+        self._substep = 0
+
+    def before_substep(self, physics, action, random_state):
+        self.robot.before_substep(physics, self._substep)
+        self._substep += 1
+
+    def after_step(self, physics, random_state):
+        self.steps += 1
+        self._prev_score = self.score
+        flags = self.evaluate(physics)
+        self.last_flags = flags
+        for milestone in self.INFO.milestones:
+            streak = self._streaks.get(milestone.name, 0) + 1 if flags.get(milestone.name) else 0
+            self._streaks[milestone.name] = streak
+            if streak >= milestone.hold_steps and milestone.name not in self.reached:
+                self.reached[milestone.name] = self.steps
+                self.score = max(self.score, milestone.score)
+
+    def get_reward(self, physics):
+        return self.score - self._prev_score
+
+    def should_terminate_episode(self, physics):
+        return self.score >= self.INFO.milestones[-1].score
+
+    def get_discount(self, physics):
+        return 0.0 if self.should_terminate_episode(physics) else 1.0
+
+    def _reset_episode_state(self) -> None:
+        self.steps = 0
+        self.score = 0.0
+        self._prev_score = 0.0
+        self.reached: dict[str, int] = {}     # milestone -> control step at which it was verified
+        self._streaks: dict[str, int] = {}
+        self.last_flags: dict[str, bool] = {}
+        self._substep = 0
+        self.layout_digest = ""
+
+    # ----------------------------------------------------------------- observations and digests
+    def object_pose(self, physics, name: str) -> tuple[np.ndarray, np.ndarray]:
+        adr = self._object_qpos[name]
+        q = physics.data.ptr.qpos[adr:adr + 7]
+        return q[0:3].copy(), q[3:7].copy()
+
+    def privileged(self, physics) -> dict:
+        out: dict = {"task": self.INFO.id}
+        for name in self.task_objects:
+            pos, quat = self.object_pose(physics, name)
+            out[f"{name}_pos"] = pos
+            out[f"{name}_quat"] = quat
+        out.update(self.task_privileged(physics))
+        return out
+
+    def _compute_layout_digest(self, physics) -> str:
+        h = hashlib.sha256()
+        for name in sorted(self.task_objects):
+            pos, quat = self.object_pose(physics, name)
+            h.update(name.encode())
+            h.update(np.round(np.concatenate([pos, quat]), 12).astype("<f8").tobytes())
+        return h.hexdigest()
+
+    def final_state_digest(self, physics) -> str:
+        model, data = physics.model.ptr, physics.data.ptr
+        spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+        state = np.empty(mujoco.mj_stateSize(model, spec))
+        mujoco.mj_getState(model, data, state, spec)
+        return hashlib.sha256(state.astype("<f8").tobytes()).hexdigest()
+
+    # ----------------------------------------------------------------- contact helpers for evaluate()
+    def body_geoms(self, physics, entity) -> np.ndarray:
+        """Collision geom ids of an entity's bodies (cached per entity)."""
+        key = id(entity)
+        if key not in self._geoms_of_body_tree:
+            model = physics.model.ptr
+            # The entity's top-level geoms live in its attachment frame's body.
+            bodies = {int(physics.bind(b).element_id) for b in entity.mjcf_model.find_all("body")}
+            bodies.add(int(physics.bind(self._frames[id(entity)]).element_id))
+            collides = (model.geom_contype != 0) | (model.geom_conaffinity != 0)
+            self._geoms_of_body_tree[key] = np.array(
+                [g for g in range(model.ngeom) if model.geom_bodyid[g] in bodies and collides[g]], int)
+        return self._geoms_of_body_tree[key]
+
+    @staticmethod
+    def contacts_between(physics, geoms_a: np.ndarray, geoms_b: np.ndarray) -> int:
+        """Number of active contacts between two geom sets."""
+        data = physics.data.ptr
+        n = data.ncon
+        if n == 0 or len(geoms_a) == 0 or len(geoms_b) == 0:
+            return 0
+        g1 = data.contact.geom1[:n]
+        g2 = data.contact.geom2[:n]
+        in_a1, in_a2 = np.isin(g1, geoms_a), np.isin(g2, geoms_a)
+        in_b1, in_b2 = np.isin(g1, geoms_b), np.isin(g2, geoms_b)
+        return int(np.count_nonzero((in_a1 & in_b2) | (in_a2 & in_b1)))
+
+    def held_by_hand(self, physics, entity) -> bool:
+        """At least two fingers touch the object (a pinch)."""
+        geoms = self.body_geoms(physics, entity)
+        touching = sum(self.contacts_between(physics, geoms, finger) > 0
+                       for finger in self.robot.finger_geom_groups(physics))
+        return touching >= 2
+
+    def touches_hand(self, physics, entity) -> bool:
+        return self.contacts_between(physics, self.body_geoms(physics, entity), self.robot.hand_geom_ids(physics)) > 0
+
+    def table_geoms(self, physics) -> np.ndarray:
+        return np.array([int(physics.bind(self.arena.table_top).element_id)])
+
+    def object_velocity(self, physics, name: str) -> np.ndarray:
+        adr = self._object_dof[name]
+        return physics.data.ptr.qvel[adr:adr + 6].copy()

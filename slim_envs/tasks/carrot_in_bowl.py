@@ -1,0 +1,77 @@
+"""Put the carrot into the bowl.
+
+Task:
+    A carrot lies on the table beside a bowl. The robot must pick the carrot up and put it in the bowl.
+
+Randomizations (from the trial's layout seed):
+    - carrot position uniform in a 0.36 x 0.20 m region in front of the robot, yaw uniform in [0, pi);
+    - bowl position uniform in the same region, at least 0.20 m from the carrot (rejection sampling).
+
+Success (milestones, latched over the episode):
+    - 0.5 ``carrot_grasped``: the carrot is pinched by at least two fingers, off the table
+      (no table contact) and raised at least 3 cm above its resting height;
+    - 1.0 ``carrot_in_bowl``: the carrot's centre is inside the bowl's inner radius and below its rim,
+      it touches the bowl, not the hand (released) and is at rest (speed < 5 cm/s), for 5 consecutive
+      control steps (0.25 s).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from slim_envs.props import make_prop, prop_spec
+from slim_envs.tasks.base import Milestone, TableTask, TaskInfo
+from slim_envs.tasks.layout import place_on_table, sample_separated
+
+REGION_LOW, REGION_HIGH = (-0.18, 0.33), (0.18, 0.53)
+MIN_SEPARATION = 0.20
+LIFT_HEIGHT = 0.03
+REST_SPEED = 0.05
+REST_STEPS = 5          # 0.25 s in the bowl at rest, so a bounce does not count
+CARROT_FRICTION = (1.5, 0.03, 0.0001)   # sliding, torsional (m), rolling
+
+
+class CarrotInBowl(TableTask):
+    __doc__ = __doc__
+    INFO = TaskInfo(
+        id="carrot_in_bowl",
+        instruction="put the carrot in the bowl",
+        horizon=300,
+        milestones=(Milestone("carrot_grasped", 0.5), Milestone("carrot_in_bowl", 1.0, hold_steps=REST_STEPS)),
+    )
+
+    def build_scene(self) -> None:
+        self.carrot_spec = prop_spec("carrot")
+        self.bowl_spec = prop_spec("bowl")
+        self.carrot = self.add_object("carrot", make_prop("carrot"))
+        # A two-point pinch of a round root can only resist it pivoting through torsional friction.
+        for geom in self.carrot.mjcf_model.find_all("geom"):
+            if geom.contype != 0 or geom.conaffinity != 0:
+                geom.friction = CARROT_FRICTION
+        self.bowl = self.add_object("bowl", make_prop("bowl"))
+
+    def initialize_layout(self, physics, rng: np.random.Generator) -> None:
+        (carrot_xy, bowl_xy) = sample_separated(rng, 2, REGION_LOW, REGION_HIGH, MIN_SEPARATION)
+        # Lying on its side: origin on the axis, so it rests at z = radius (+1 mm so it settles, not pops).
+        place_on_table(physics, self, "carrot", carrot_xy, yaw=rng.uniform(0.0, np.pi),
+                       z=self.carrot_spec.dims["radius"] + 0.001)
+        place_on_table(physics, self, "bowl", bowl_xy, yaw=rng.uniform(0.0, 2 * np.pi))
+
+    def evaluate(self, physics) -> dict[str, bool]:
+        carrot_pos, _ = self.object_pose(physics, "carrot")
+        bowl_pos, _ = self.object_pose(physics, "bowl")
+        carrot_geoms = self.body_geoms(physics, self.carrot)
+        on_table = self.contacts_between(physics, carrot_geoms, self.table_geoms(physics)) > 0
+        rest_z = self.carrot_spec.dims["radius"]
+        grasped = (self.held_by_hand(physics, self.carrot) and not on_table
+                   and carrot_pos[2] > rest_z + LIFT_HEIGHT)
+        dims = self.bowl_spec.dims
+        inside = (np.linalg.norm(carrot_pos[:2] - bowl_pos[:2]) < dims["inner_radius"]
+                  and carrot_pos[2] < bowl_pos[2] + dims["height"])
+        in_bowl = (inside and not on_table and not self.touches_hand(physics, self.carrot)
+                   and self.contacts_between(physics, carrot_geoms, self.body_geoms(physics, self.bowl)) > 0
+                   and np.linalg.norm(self.object_velocity(physics, "carrot")[:3]) < REST_SPEED)
+        return {"carrot_grasped": bool(grasped), "carrot_in_bowl": bool(in_bowl)}
+
+    def task_privileged(self, physics) -> dict[str, np.ndarray]:
+        return {"bowl_inner_radius": np.array([self.bowl_spec.dims["inner_radius"]]),
+                "bowl_height": np.array([self.bowl_spec.dims["height"]])}

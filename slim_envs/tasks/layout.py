@@ -1,0 +1,43 @@
+"""Helpers for per-episode object placement (always from an explicit generator)."""
+from __future__ import annotations
+
+import numpy as np
+
+MAX_TRIES = 1000
+
+
+def sample_separated(rng: np.random.Generator, n: int, low, high, min_dist: float,
+                     avoid: list[tuple[np.ndarray, float]] = ()) -> list[np.ndarray]:
+    """``n`` points uniform in the box [low, high] at least ``min_dist`` apart and away from ``avoid``
+    ((point, radius) pairs). Rejection sampling of the whole set, so the result depends only on ``rng``."""
+    low, high = np.asarray(low, float), np.asarray(high, float)
+    for _ in range(MAX_TRIES):
+        pts = [rng.uniform(low, high) for _ in range(n)]
+        ok = all(np.linalg.norm(pts[i] - pts[j]) >= min_dist for i in range(n) for j in range(i))
+        ok = ok and all(np.linalg.norm(p - np.asarray(c)[:2]) >= r for p in pts for c, r in avoid)
+        if ok:
+            return pts
+    raise RuntimeError(f"could not place {n} objects {min_dist} m apart in {low}..{high} after {MAX_TRIES} tries")
+
+
+def yaw_quat(yaw: float) -> np.ndarray:
+    return np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
+
+
+def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    w1, x1, y1, z1 = a
+    w2, x2, y2, z2 = b
+    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
+
+
+def place_on_table(physics, task, name: str, xy, yaw: float = 0.0, z: float = 0.0,
+                   base_quat=(1.0, 0.0, 0.0, 0.0)) -> None:
+    """Set a free object's pose: origin at (x, y, z) (z = 0 is resting on the table for props whose
+    origin is their bottom), orientation = yaw about world z applied after ``base_quat``."""
+    adr = task._object_qpos[name]
+    qpos = physics.data.ptr.qpos
+    qpos[adr:adr + 3] = (xy[0], xy[1], z)
+    qpos[adr + 3:adr + 7] = quat_mul(yaw_quat(yaw), np.asarray(base_quat, float))
+    dof = task._object_dof[name]
+    physics.data.ptr.qvel[dof:dof + 6] = 0.0

@@ -1,0 +1,6 @@
+"""SLIM: a language-conditioned visuomotor policy (Mixture-of-Transformers over observation latents and
+continuous action tokens, trained by masked trajectory prediction then flow matching).
+
+Modules: config (presets), vision (+ vision_weights), language, trunk, model, flow (time convention and
+the Euler integrator), objectives, ema, sampling, normalize, checkpoint, params, adapter, bench, cli.
+"""

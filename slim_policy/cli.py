@@ -1,0 +1,77 @@
+"""`slim-policy`: command-line entry point. Subcommands: params, bench (train and serve come later).
+
+Each subcommand is a (configure, run) pair registered in COMMANDS, so adding one is one entry.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from slim_policy.config import get_config, preset_names
+
+
+def _preset(name: str) -> str:
+    try:
+        get_config(name)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return name
+
+
+def _configure_params(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", type=_preset, required=True, help=f"preset: {', '.join(preset_names())}")
+    p.add_argument("--json", action="store_true", help="print the counts as JSON")
+
+
+def _run_params(args: argparse.Namespace) -> int:
+    from slim_policy.params import breakdown, format_table
+
+    cfg = get_config(args.config)
+    counts = breakdown(cfg)
+    print(json.dumps({"config": cfg.name, **counts}, indent=2) if args.json else format_table(cfg, counts))
+    return 0
+
+
+def _configure_bench(p: argparse.ArgumentParser) -> None:
+    from slim_policy.bench import add_arguments
+
+    add_arguments(p)
+
+
+def _run_bench(args: argparse.Namespace) -> int:
+    from slim_policy.bench import format_summary, run
+
+    get_config(args.config)          # unknown preset -> ValueError naming the valid ones
+    summary = run(args)
+    print(json.dumps(summary, indent=2) if args.json else format_summary(summary))
+    return 0
+
+
+COMMANDS = {
+    "params": ("parameter breakdown of a preset (paper categories)", _configure_params, _run_params),
+    "bench": ("inference latency/memory benchmark (the paper's protocol)", _configure_bench, _run_bench),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="slim-policy", description="The SLIM visuomotor policy.")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name, (help_text, configure, run) in COMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        configure(p)
+        p.set_defaults(run=run)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.run(args)
+    except (ValueError, FileNotFoundError, RuntimeError) as exc:
+        print(f"slim-policy {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

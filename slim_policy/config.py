@@ -1,0 +1,189 @@
+"""Frozen configs for the SLIM policy and its named presets.
+
+A config is data: nothing mutates it at run time (use ``dataclasses.replace`` to derive a variant).
+Presets are registered by name through ``_register``, which refuses a duplicate name, so two presets can
+never silently shadow each other. ``get_config(name)`` names the valid presets when asked for another.
+
+Checkpoints store the config as JSON (``config_to_dict`` / ``config_from_dict``); reading one back is
+strict: an unknown or missing field is an error, not a silent default.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any, Mapping
+
+# Objectives the trunk knows; each has its own learned condition embedding and attention mask.
+OBJECTIVES = ("policy", "idm", "fdm")
+TAU_SAMPLERS = ("uniform", "beta")
+
+
+@dataclass(frozen=True)
+class VisionConfig:
+    """A DINOv2-style ViT (pre-norm blocks with LayerScale) returning dense patch tokens per view."""
+
+    image_size: int = 224          # every view is resized to image_size x image_size before the encoder
+    patch_size: int = 14
+    width: int = 768
+    depth: int = 12
+    heads: int = 12
+    mlp_ratio: float = 4.0
+    # Side of the learned position-embedding grid. DINOv2 was trained at 518 px = 37 x 14, so its table has
+    # 37 x 37 + 1 rows; it is interpolated to image_size // patch_size at run time.
+    pos_grid: int = 37
+    num_registers: int = 0         # DINOv2 "with registers" checkpoints use 4
+    layerscale_init: float = 1e-5
+    norm_eps: float = 1e-6
+    num_views: int = 2             # workspace + wrist
+
+    @property
+    def grid(self) -> int:
+        return self.image_size // self.patch_size
+
+    @property
+    def patches_per_view(self) -> int:
+        return self.grid * self.grid
+
+
+@dataclass(frozen=True)
+class LanguageConfig:
+    """Which frozen language encoder produces the per-token instruction embeddings."""
+
+    encoder: str = "t5-small"      # see slim_policy.language.ENCODERS
+    dim: int = 512                 # embedding width the encoder emits (T5-small: 512, MiniLM-L6: 384)
+    max_tokens: int = 32
+
+
+@dataclass(frozen=True)
+class TrunkConfig:
+    """The Mixture-of-Transformers trunk: two streams, one joint attention per block."""
+
+    width: int = 768
+    depth: int = 16
+    heads: int = 12
+    ffn_mult: float = 4.0
+    norm_eps: float = 1e-6
+
+
+@dataclass(frozen=True)
+class SlimConfig:
+    name: str
+    vision: VisionConfig = field(default_factory=VisionConfig)
+    language: LanguageConfig = field(default_factory=LanguageConfig)
+    trunk: TrunkConfig = field(default_factory=TrunkConfig)
+    action_dim: int = 7
+    proprio_dim: int = 17
+    horizon: int = 8                       # H: actions per chunk (paper: 8 on LIBERO, 12 on CALVIN)
+    num_action_registers: int = 4
+    # Rows of the learned position tables. The observation stream needs 1 + 2 * views * patches rows
+    # (1025 for the paper); the paper's 7.60M interface count implies a table of ~1050-1063 rows, so we
+    # size it at 1056 (1025 rounded up to a multiple of 32). Unused rows cost parameters, not compute.
+    max_obs_positions: int = 1056
+    max_action_positions: int = 64
+    head_hidden: int = 1024                # hidden width of the velocity and future-latent heads
+    time_embed_scale: float = 1000.0       # tau in [0, 1] is embedded as sinusoid(tau * scale)
+    num_flow_steps: int = 4                # Euler steps at inference (dt = 1 / num_flow_steps)
+    tau_sampler: str = "uniform"           # paper: U(0, 1); "beta": the public code's Beta(1.5, 1) recipe
+    tau_beta_alpha: float = 1.5
+    tau_beta_max: float = 0.999            # the Beta sample is clamped here, keeping tau > 0
+    idm_weight: float = 0.125
+    fdm_weight: float = 1.0
+    ema_momentum: float = 0.999
+
+    def __post_init__(self) -> None:
+        v, t = self.vision, self.trunk
+        if v.image_size % v.patch_size:
+            raise ValueError(f"image_size {v.image_size} is not a multiple of patch_size {v.patch_size}")
+        if v.width % v.heads or t.width % t.heads:
+            raise ValueError("vision and trunk widths must be divisible by their head counts")
+        if self.obs_len > self.max_obs_positions:
+            raise ValueError(f"observation stream has {self.obs_len} tokens but max_obs_positions is "
+                             f"{self.max_obs_positions}")
+        if self.act_len > self.max_action_positions:
+            raise ValueError(f"action stream has {self.act_len} tokens but max_action_positions is "
+                             f"{self.max_action_positions}")
+        if self.tau_sampler not in TAU_SAMPLERS:
+            raise ValueError(f"tau_sampler {self.tau_sampler!r} is not one of {TAU_SAMPLERS}")
+        if self.num_flow_steps < 1 or self.horizon < 1:
+            raise ValueError("num_flow_steps and horizon must be >= 1")
+
+    # Token counts of the two streams (derived, never stored, so they cannot disagree with the sizes).
+    @property
+    def num_current_tokens(self) -> int:
+        """Dense patch tokens of all views at time t (paper: 2 x 256 = 512)."""
+        return self.vision.num_views * self.vision.patches_per_view
+
+    @property
+    def num_future_slots(self) -> int:
+        """N_z: one slot per future patch token, so the FDM head predicts Z_{t+H} token for token."""
+        return self.num_current_tokens
+
+    @property
+    def obs_len(self) -> int:
+        return 1 + self.num_current_tokens + self.num_future_slots   # state token, Z_t, future slots
+
+    @property
+    def act_len(self) -> int:
+        return self.num_action_registers + self.horizon
+
+
+_PRESETS: dict[str, SlimConfig] = {}
+
+
+def _register(config: SlimConfig) -> SlimConfig:
+    if config.name in _PRESETS:
+        raise ValueError(f"duplicate preset name {config.name!r}")
+    _PRESETS[config.name] = config
+    return config
+
+
+# The paper's configuration: DINOv2-B/14 at 224 px, frozen T5-small, a 16-block d=768 trunk.
+PAPER = _register(SlimConfig(name="paper"))
+
+# Trains on a 2-core CPU: 64 px views, a 2-block ViT from scratch, a 2-block d=128 trunk, and the offline
+# MiniLM language encoder that ships inside a wheel.
+TINY = _register(SlimConfig(
+    name="tiny",
+    vision=VisionConfig(image_size=64, patch_size=8, width=96, depth=2, heads=3, pos_grid=8,
+                        layerscale_init=0.1),
+    language=LanguageConfig(encoder="all-minilm-l6-v2", dim=384, max_tokens=16),
+    trunk=TrunkConfig(width=128, depth=2, heads=4),
+    num_action_registers=2,
+    max_obs_positions=257,
+    head_hidden=256,
+))
+
+
+def preset_names() -> tuple[str, ...]:
+    return tuple(_PRESETS)
+
+
+def get_config(name: str) -> SlimConfig:
+    try:
+        return _PRESETS[name]
+    except KeyError:
+        raise ValueError(f"unknown SLIM preset {name!r}; valid presets: {', '.join(_PRESETS)}") from None
+
+
+def config_to_dict(config: SlimConfig) -> dict[str, Any]:
+    return dataclasses.asdict(config)
+
+
+def _build(cls: type, data: Mapping[str, Any], where: str) -> Any:
+    if not isinstance(data, Mapping):
+        raise ValueError(f"{where}: expected an object, got {type(data).__name__}")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        raise ValueError(f"{where}: unknown field(s) {unknown}")
+    missing = sorted(n for n, f in fields.items() if n not in data
+                     and f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING)
+    if missing:
+        raise ValueError(f"{where}: missing field(s) {missing}")
+    nested = {"vision": VisionConfig, "language": LanguageConfig, "trunk": TrunkConfig}
+    kwargs = {k: _build(nested[k], v, f"{where}.{k}") if k in nested else v for k, v in data.items()}
+    return cls(**kwargs)
+
+
+def config_from_dict(data: Mapping[str, Any]) -> SlimConfig:
+    return _build(SlimConfig, data, "config")

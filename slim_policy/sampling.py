@@ -1,0 +1,49 @@
+"""Policy inference: noise -> action chunk with the shared Euler integrator (slim_policy.flow).
+
+The cached path computes the observation/language side once (its per-block K/V) and runs only the action
+stream at each of the ``num_flow_steps`` steps; the uncached path reruns the full joint trunk per step. They
+compute the same function (a test holds them equal); the uncached one exists as the reference.
+"""
+from __future__ import annotations
+
+import torch
+
+from slim_policy.flow import euler_integrate
+from slim_policy.model import SlimModel
+from slim_policy.vision import preprocess
+
+
+def initial_noise(model: SlimModel, batch: int, generator: torch.Generator | None,
+                  device: torch.device) -> torch.Tensor:
+    """float32 whatever the model's dtype: the Euler sum is accumulated at full precision."""
+    cfg = model.cfg
+    return torch.randn(batch, cfg.horizon, cfg.action_dim, generator=generator, device=device)   # (B, H, A)
+
+
+@torch.no_grad()
+def sample_actions(model: SlimModel, latent: torch.Tensor, proprio: torch.Tensor, lang: torch.Tensor,
+                   lang_mask: torch.Tensor, generator: torch.Generator | None = None,
+                   noise: torch.Tensor | None = None, cached: bool = True) -> torch.Tensor:
+    """Z_t (B, Nc, Dv), proprio (B, P), language (B, L, Dl) + mask -> normalised chunk (B, H, A)."""
+    if noise is None:
+        noise = initial_noise(model, latent.shape[0], generator, latent.device)
+    if cached:
+        cache = model.build_cache(latent, proprio, lang, lang_mask)
+
+        def velocity(x: torch.Tensor, tau: torch.Tensor) -> torch.Tensor:
+            return model.cached_velocity(cache, x, tau).float()
+    else:
+        def velocity(x: torch.Tensor, tau: torch.Tensor) -> torch.Tensor:
+            _, act_out = model("policy", latent, proprio, x, tau, lang, lang_mask)
+            return model.velocity(act_out).float()
+    return euler_integrate(velocity, noise, model.cfg.num_flow_steps)
+
+
+@torch.no_grad()
+def predict_chunk(model: SlimModel, views: torch.Tensor, proprio: torch.Tensor, lang: torch.Tensor,
+                  lang_mask: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
+    """uint8 views (B, V, H, W, 3) -> normalised chunk (B, H, A): encoder + cached sampling."""
+    dtype = next(model.parameters()).dtype
+    images = preprocess(views, model.cfg.vision.image_size).to(dtype)                   # (B, V, 3, S, S)
+    latent = model.encode_views(images)                                                 # (B, Nc, Dv)
+    return sample_actions(model, latent, proprio.to(dtype), lang.to(dtype), lang_mask, generator)

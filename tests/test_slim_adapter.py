@@ -1,0 +1,121 @@
+"""Checkpoints and the SlimPolicy adapter behind the benchmark's policy interface."""
+import json
+from importlib.metadata import entry_points
+
+import numpy as np
+import pytest
+import torch
+
+from slim_envs.policies.base import Policy, validate_chunk
+from slim_envs.spec import IMAGE_SIZE, PROPRIO_DIM
+from slim_policy.adapter import SlimPolicy, parse_spec, policy_from_spec
+from slim_policy.checkpoint import STATS, load_checkpoint, resolve_checkpoint, save_checkpoint
+from slim_policy.model import build_model
+from slim_policy.normalize import Normalizer, NormStats
+from slim_policy.testing import tiny_hash_config, torch_threads
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    with torch_threads(1):
+        yield
+
+
+@pytest.fixture(scope="module")
+def ckpt(tmp_path_factory):
+    cfg = tiny_hash_config()
+    model = build_model(cfg, seed=0)
+    rng = np.random.default_rng(0)
+    stats = NormStats(action=Normalizer.fit(rng.uniform(-0.5, 0.5, size=(500, 7))),
+                      proprio=Normalizer.fit(rng.normal(size=(500, PROPRIO_DIM))))
+    run = tmp_path_factory.mktemp("run")
+    save_checkpoint(run / "checkpoints" / "step_000200", model, stats, meta={"step": 200})
+    path = save_checkpoint(run / "checkpoints" / "step_001000", model, stats, meta={"step": 1000})
+    return run, path, model
+
+
+def _obs(seed=0, instruction="put the carrot in the bowl"):
+    rng = np.random.default_rng(seed)
+    return {"workspace_rgb": rng.integers(0, 256, (IMAGE_SIZE, IMAGE_SIZE, 3), dtype=np.uint8),
+            "wrist_rgb": rng.integers(0, 256, (IMAGE_SIZE, IMAGE_SIZE, 3), dtype=np.uint8),
+            "proprio": rng.normal(size=PROPRIO_DIM).astype(np.float32), "instruction": instruction}
+
+
+def test_checkpoint_round_trip(ckpt):
+    run, path, model = ckpt
+    assert resolve_checkpoint(run) == path                       # newest step wins
+    assert resolve_checkpoint(path / "model.safetensors") == path
+    loaded, stats, _ = load_checkpoint(path)
+    assert loaded.cfg == model.cfg
+    for (k, a), (k2, b) in zip(model.state_dict().items(), loaded.state_dict().items()):
+        assert k == k2 and torch.equal(a, b)
+    assert json.loads((path / STATS).read_text())["action"]["percentiles"] == [1.0, 99.0]
+
+
+def test_missing_checkpoint_is_a_clear_error(tmp_path):
+    with pytest.raises(FileNotFoundError, match="SLIM checkpoint not found"):
+        policy_from_spec(str(tmp_path / "nope"))
+    with pytest.raises(FileNotFoundError, match="neither a checkpoint directory"):
+        resolve_checkpoint(tmp_path)
+
+
+def test_policy_contract(ckpt):
+    run, _, _ = ckpt
+    policy = policy_from_spec(str(run))
+    assert isinstance(policy, SlimPolicy) and isinstance(policy, Policy)
+    policy.reset("put the carrot in the bowl")
+    chunk = policy.act(_obs())
+    assert chunk.shape == (8, 7) and chunk.dtype == np.float32
+    assert np.all(np.abs(chunk) <= 1.0)
+    validate_chunk(chunk)
+    meta = policy.metadata()
+    json.dumps(meta)
+    assert meta["name"] == "slim" and meta["preset"] == "tiny" and meta["uses_privileged"] is False
+
+
+def test_episodes_are_reproducible(ckpt):
+    _, path, _ = ckpt
+    policy = SlimPolicy.load(path, seed=3)
+    policy.reset("stack the blocks")
+    first = [policy.act(_obs(1, "stack the blocks")), policy.act(_obs(1, "stack the blocks"))]
+    assert not np.array_equal(first[0], first[1])               # fresh noise within an episode
+    policy.reset("stack the blocks")
+    np.testing.assert_array_equal(policy.act(_obs(1, "stack the blocks")), first[0])
+
+
+def test_bad_observations_are_named(ckpt):
+    _, path, _ = ckpt
+    policy = SlimPolicy.load(path)
+    policy.reset("wipe the board")
+    bad = _obs()
+    bad["wrist_rgb"] = bad["wrist_rgb"][:100]
+    with pytest.raises(ValueError, match=r"wrist_rgb.*uint8 \(224, 224, 3\)"):
+        policy.act(bad)
+    bad = _obs()
+    bad["proprio"] = np.zeros(7, np.float32)
+    with pytest.raises(ValueError, match=r"proprio.*\(17,\)"):
+        policy.act(bad)
+    bad = _obs()
+    del bad["workspace_rgb"]
+    with pytest.raises(ValueError, match="no 'workspace_rgb'"):
+        policy.act(bad)
+
+
+def test_spec_options():
+    assert parse_spec("runs/a?device=cpu&dtype=bf16&seed=4") == ("runs/a", {"device": "cpu", "dtype": "bf16",
+                                                                            "seed": 4})
+    with pytest.raises(ValueError, match="unknown slim: option 'gpu'"):
+        parse_spec("runs/a?gpu=1")
+
+
+def test_bf16_policy(ckpt):
+    _, path, _ = ckpt
+    policy = policy_from_spec(f"{path}?dtype=bf16")
+    policy.reset("wipe the board")
+    chunk = policy.act(_obs())
+    assert chunk.dtype == np.float32 and chunk.shape == (8, 7) and np.isfinite(chunk).all()
+
+
+def test_entry_point_is_registered():
+    eps = [e for e in entry_points(group="slim_envs.policies") if e.name == "slim"]
+    assert eps and eps[0].load() is policy_from_spec

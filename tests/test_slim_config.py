@@ -1,0 +1,56 @@
+"""Presets, their uniqueness check, strict JSON round trip, validation."""
+import dataclasses
+import json
+
+import pytest
+
+from slim_policy import config as C
+
+
+def test_presets_exist_and_are_frozen():
+    assert set(C.preset_names()) >= {"paper", "tiny"}
+    cfg = C.get_config("paper")
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cfg.horizon = 12
+
+
+def test_duplicate_preset_name_is_refused():
+    with pytest.raises(ValueError, match="duplicate preset name 'tiny'"):
+        C._register(dataclasses.replace(C.get_config("tiny")))
+    assert C.get_config("tiny") is C.TINY
+
+
+def test_unknown_preset_lists_valid_names():
+    with pytest.raises(ValueError, match=r"unknown SLIM preset 'huge'; valid presets: paper, tiny"):
+        C.get_config("huge")
+
+
+def test_paper_token_counts():
+    cfg = C.get_config("paper")
+    assert cfg.vision.patches_per_view == 256
+    assert cfg.num_current_tokens == 512 and cfg.num_future_slots == 512
+    assert cfg.obs_len == 1025 and cfg.act_len == 4 + 8
+
+
+@pytest.mark.parametrize("name", ["paper", "tiny"])
+def test_json_round_trip(name):
+    cfg = C.get_config(name)
+    assert C.config_from_dict(json.loads(json.dumps(C.config_to_dict(cfg)))) == cfg
+
+
+def test_from_dict_is_strict():
+    data = C.config_to_dict(C.get_config("tiny"))
+    data["trunk"]["wdith"] = 3
+    with pytest.raises(ValueError, match=r"config.trunk: unknown field\(s\) \['wdith'\]"):
+        C.config_from_dict(data)
+    with pytest.raises(ValueError, match="missing field"):
+        C.config_from_dict({"horizon": 8})
+
+
+def test_validation_catches_inconsistent_sizes():
+    with pytest.raises(ValueError, match="max_obs_positions"):
+        dataclasses.replace(C.get_config("tiny"), max_obs_positions=10)
+    with pytest.raises(ValueError, match="patch_size"):
+        dataclasses.replace(C.get_config("tiny"), vision=C.VisionConfig(image_size=65, patch_size=8))
+    with pytest.raises(ValueError, match="tau_sampler"):
+        dataclasses.replace(C.get_config("tiny"), tau_sampler="lognormal")
