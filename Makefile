@@ -6,6 +6,7 @@ STAMP := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 POLICY ?= expert
 TRIALS ?= 10
+WORKERS ?= 2
 OUT ?= runs/$(subst :,_,$(subst /,_,$(POLICY)))
 
 .PHONY: setup run test test-slow bench clean
@@ -22,7 +23,7 @@ $(STAMP): pyproject.toml scripts/setup_system.sh
 	touch $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/slim-envs eval --policy $(POLICY) --tasks all --conditions all --trials $(TRIALS) --out $(OUT)
+	$(BIN)/slim-envs eval --policy $(POLICY) --tasks all --conditions all --trials $(TRIALS) --workers $(WORKERS) --out $(OUT)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

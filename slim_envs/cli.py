@@ -71,12 +71,15 @@ def cmd_eval(args) -> int:
                      conditions=_names("condition", args.conditions, available_conditions()),
                      trials=args.trials, out=args.out, workers=args.workers, replan=args.replan,
                      policy_timeout_s=args.policy_timeout or None, record_actions=args.record_actions,
-                     render_mode=args.render_mode)
+                     render_mode=args.render_mode, backend=args.backend, ray_address=args.ray_address,
+                     video=args.video)
     results = run_eval(cfg, show_progress=not args.quiet)
     agg = results["aggregate"]
     print(f"\npolicy {args.policy}" + (" (uses privileged observations)" if results["policy"].get("uses_privileged") else ""))
     print(markdown_table(agg))
     print(f"\nresults: {args.out}/results.json  table: {args.out}/results.md  episodes: {args.out}/episodes.jsonl")
+    print(f"pictures: {args.out}/progress.png (bar chart)  {args.out}/conditions_trial0.png (trial 0, every condition)"
+          + (f"  {args.out}/videos/" if args.video else ""))
     if agg["errored_episodes"]:
         print(f"{agg['errored_episodes']} episode(s) errored (scored 0); see the 'error' field in episodes.jsonl")
     return 0
@@ -121,7 +124,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--trials", type=int, default=protocol.TRIALS_PER_CELL, help="trials per task x condition")
     s.add_argument("--out", required=True, help="output directory (re-running resumes it)")
     s.add_argument("--workers", type=int, default=1, help="worker processes on this machine")
+    s.add_argument("--backend", choices=("local", "ray"), default="local",
+                   help="local worker processes, or Ray actors (a local Ray instance unless --ray-address)")
+    s.add_argument("--ray-address", default=None, help="Ray cluster to join ('auto' or HOST:PORT)")
     s.add_argument("--replan", type=int, default=None, help="actions executed per chunk (default: whole chunk)")
+    s.add_argument("--video", action="store_true", help="write an mp4 per episode (both views) under OUT/videos")
     s.add_argument("--policy-timeout", type=float, default=60.0, help="seconds per policy call (0: no limit)")
     s.add_argument("--record-actions", action="store_true", help="save each episode's actions (for verify)")
     s.add_argument("--render-mode", choices=("fast", "pretty"), default="fast")
@@ -146,6 +153,10 @@ def build_parser() -> argparse.ArgumentParser:
         add_serve_policy_parser(sub)
     except ImportError:   # websockets missing: the rest of the CLI still works
         pass
+    from slim_envs.leaderboard.cli import add_leaderboard_parser
+    add_leaderboard_parser(sub)
+    from slim_envs.demos.cli import add_demos_parser
+    add_demos_parser(sub)
     return p
 
 

@@ -6,15 +6,15 @@
 
 Every prop's MJCF model has:
   - visual geoms: group 2, contype = conaffinity = 0, massless, with named materials;
-  - collision geoms: group 3 (hidden in renders), convex meshes or box primitives, friction
-    (1, 0.005, 0.0001), solref (0.02, 2) (over-damped: no bouncing), condim 4 (torsional friction) on
-    graspable props; the prop's mass is spread
-    over them by volume, so inertia follows the real shape;
+  - collision geoms: group 3 (hidden in renders), convex meshes or box primitives; friction
+    (1, 0.005, 0.0001) unless the prop has its own (plates 0.4, ceramic on ceramic); solref (0.02, 2)
+    (over-damped: no bouncing); condim 4 (torsional friction) on graspable props; the prop's mass is
+    spread over them by volume, so inertia follows the real shape;
   - sites (group 5, invisible): always `center`, plus the prop's extra sites (`<model>/center` once
     attached, model = the instance name).
 The frame convention of each prop is its doc string, `prop_doc(name)` (prop.json "doc"). In short:
   carrot      origin mid-length on the axis; long axis +x, crown (leaves) at -x
-  bowl, plate origin at the bottom centre, axis +z (plates nest: dims["nest_offset"])
+  bowl, plate origin at the bottom centre, axis +z (plates stack dims["nest_offset"] apart)
   toaster     static; origin at the footprint centre, slot along x, sites slot / slot_floor
   toast       origin at the slice centre; standing: faces normal to y, width x, crust top +z
   block       origin at the cube centre (colour variants red, green, blue)
@@ -65,6 +65,7 @@ class PropSpec:
     dims: dict
     colors: tuple
     bounds: tuple     # collision AABB in the prop frame: ((xmin, ymin, zmin), (xmax, ymax, zmax))
+    friction: tuple   # collision friction (sliding, torsional, rolling)
 
 
 @functools.lru_cache(maxsize=None)
@@ -89,7 +90,8 @@ def prop_spec(name: str, assets_dir=None) -> PropSpec:
     return PropSpec(name=m["name"], doc=m["doc"], mass=m["mass"], static=m["static"],
                     graspable=m["graspable"], sites={k: tuple(v) for k, v in m["sites"].items()},
                     dims=dict(m["dims"]), colors=tuple(sorted(m["colors"])),
-                    bounds=(tuple(m["bounds"][0]), tuple(m["bounds"][1])))
+                    bounds=(tuple(m["bounds"][0]), tuple(m["bounds"][1])),
+                    friction=tuple(m.get("friction") or FRICTION))
 
 
 def prop_doc(name: str, assets_dir=None) -> str:
@@ -99,9 +101,9 @@ def prop_doc(name: str, assets_dir=None) -> str:
 class Prop(composer.Entity):
     """One generated prop. Options: model_name (instance name, default the prop name), color (a variant
     from PropSpec.colors), rgba (overrides the main visual colour), mass (kg), friction (3-tuple),
-    solref (2-tuple) for the collision geoms."""
+    solref (2-tuple) for the collision geoms. Friction defaults to the prop's own (plates: 0.4) or FRICTION."""
 
-    def _build(self, name: str, model_name=None, color=None, rgba=None, mass=None, friction=FRICTION,
+    def _build(self, name: str, model_name=None, color=None, rgba=None, mass=None, friction=None,
                solref=SOLREF, assets_dir=None):
         root_dir = _assets_dir(assets_dir)
         meta = _meta(name, root_dir)
@@ -127,6 +129,8 @@ class Prop(composer.Entity):
             if k == 0 and rgba is not None:
                 geom.rgba = rgba
         total_mass = meta["mass"] if mass is None else mass
+        if friction is None:        # the prop's own (prop.json), else the common default
+            friction = self._spec.friction
         total_volume = sum(part["volume"] for part in meta["collision"])
         condim = 4 if meta["graspable"] else 3
         self._collision = []

@@ -1,4 +1,4 @@
-"""`slim-policy`: command-line entry point. Subcommands: params, bench (train and serve come later).
+"""`slim-policy`: command-line entry point. Subcommands: params, bench, train, serve.
 
 Each subcommand is a (configure, run) pair registered in COMMANDS, so adding one is one entry.
 """
@@ -48,9 +48,36 @@ def _run_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _configure_train(p: argparse.ArgumentParser) -> None:
+    from slim_policy.train.cli import add_arguments
+
+    add_arguments(p)
+
+
+def _run_train(args: argparse.Namespace) -> int:
+    from slim_policy.train.cli import run
+
+    return run(args)
+
+
+def _configure_serve(p: argparse.ArgumentParser) -> None:
+    from slim_policy.serve import add_arguments
+
+    add_arguments(p)
+
+
+def _run_serve(args: argparse.Namespace) -> int:
+    from slim_policy.serve import run
+
+    return run(args)
+
+
 COMMANDS = {
     "params": ("parameter breakdown of a preset (paper categories)", _configure_params, _run_params),
     "bench": ("inference latency/memory benchmark (the paper's protocol)", _configure_bench, _run_bench),
+    "train": ("train Stage 1 (IDM + FDM) or Stage 2 (policy); re-running resumes", _configure_train, _run_train),
+    "serve": ("serve a checkpoint over websocket (openpi protocol) for `slim-envs eval --policy ws://...`",
+              _configure_serve, _run_serve),
 }
 
 

@@ -176,8 +176,7 @@ def _build(cls: type, data: Mapping[str, Any], where: str) -> Any:
     unknown = sorted(set(data) - set(fields))
     if unknown:
         raise ValueError(f"{where}: unknown field(s) {unknown}")
-    missing = sorted(n for n, f in fields.items() if n not in data
-                     and f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING)
+    missing = sorted(set(fields) - set(data))     # checkpoints write every field; a gap means a mismatch
     if missing:
         raise ValueError(f"{where}: missing field(s) {missing}")
     nested = {"vision": VisionConfig, "language": LanguageConfig, "trunk": TrunkConfig}

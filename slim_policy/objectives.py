@@ -1,7 +1,12 @@
 """Training objectives. Stage 1: 0.125 * L_IDM + 1.0 * L_FDM (weights from the config). Stage 2: flow matching.
 
 All flow-matching losses use slim_policy.flow (the one place that states the time convention). Randomness
-(tau and eps) comes from the explicit generator, never the global RNG.
+(tau and eps) comes from the explicit generator, never the global RNG, unless the batch carries pre-drawn
+``tau``/``noise``: the trainer draws them per global batch, so a sample's randomness does not depend on how
+the batch is split across data-parallel processes.
+
+Every loss is a mean over samples of a per-sample mean, so a batch split into equal shards and averaged
+(as DistributedDataParallel averages gradients) gives the same value as the whole batch.
 """
 from __future__ import annotations
 
@@ -23,17 +28,28 @@ class Batch:
     lang: torch.Tensor                # (B, L, Dl) frozen language embeddings
     lang_mask: torch.Tensor           # (B, L) bool
     future_images: torch.Tensor | None = None   # (B, V, 3, S, S) views at t+H (Stage 1 only)
+    action_mask: torch.Tensor | None = None     # (B, H) bool, True = a real action; False = padding past the
+                                                # demo's end, left out of the flow-matching loss
+    tau: torch.Tensor | None = None             # (B,) pre-drawn flow times (else drawn from the generator)
+    noise: torch.Tensor | None = None           # (B, H, A) pre-drawn eps (else drawn from the generator)
 
 
 def flow_matching_loss(model: SlimModel, objective: str, latent: torch.Tensor, batch: Batch,
                        generator: torch.Generator | None, future: torch.Tensor | None = None) -> torch.Tensor:
     cfg, actions = model.cfg, batch.actions
-    tau = sample_tau(actions.shape[0], cfg.tau_sampler, generator, actions.device,
-                     cfg.tau_beta_alpha, cfg.tau_beta_max)                              # (B,)
-    noise = torch.randn(actions.shape, generator=generator, device=actions.device).to(actions.dtype)
+    tau = batch.tau if batch.tau is not None else sample_tau(
+        actions.shape[0], cfg.tau_sampler, generator, actions.device, cfg.tau_beta_alpha, cfg.tau_beta_max)  # (B,)
+    noise = batch.noise if batch.noise is not None else torch.randn(
+        actions.shape, generator=generator, device=actions.device)                      # (B, H, A)
+    noise = noise.to(actions.dtype)
     _, act_out = model(objective, latent, batch.proprio, interpolate(actions, noise, tau), tau,
                        batch.lang, batch.lang_mask, future)
-    return F.mse_loss(model.velocity(act_out).float(), target_velocity(actions, noise).float())
+    err = (model.velocity(act_out).float() - target_velocity(actions, noise).float()).pow(2)   # (B, H, A)
+    if batch.action_mask is None:
+        return err.mean()
+    mask = batch.action_mask.to(err.dtype)[..., None]                                   # (B, H, 1)
+    per_sample = (err * mask).sum((1, 2)) / (mask.sum((1, 2)) * err.shape[-1]).clamp_min(1.0)   # (B,)
+    return per_sample.mean()
 
 
 def future_latent_loss(prediction: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
@@ -42,26 +58,35 @@ def future_latent_loss(prediction: torch.Tensor, target: torch.Tensor) -> torch.
     return (F.layer_norm(prediction.float(), (d,)) - F.layer_norm(target.detach().float(), (d,))).abs().mean()
 
 
-def fdm_loss(model: SlimModel, latent: torch.Tensor, batch: Batch, target: torch.Tensor) -> torch.Tensor:
-    """Clean actions (tau = 1) in the action stream, M_z in the slots; predict Z_{t+H}."""
+def fdm_prediction(model: SlimModel, latent: torch.Tensor, batch: Batch) -> torch.Tensor:
+    """Clean actions (tau = 1) in the action stream, M_z in the slots -> predicted Z_{t+H} (B, Nz, Dv)."""
     tau = torch.ones(batch.actions.shape[0], device=batch.actions.device)               # (B,)
     obs_out, _ = model("fdm", latent, batch.proprio, batch.actions, tau, batch.lang, batch.lang_mask)
-    return future_latent_loss(model.future_prediction(obs_out), target)
+    return model.future_prediction(obs_out)
 
 
-def stage1_loss(model: SlimModel, ema: EmaEncoder, batch: Batch,
+def fdm_loss(model: SlimModel, latent: torch.Tensor, batch: Batch, target: torch.Tensor) -> torch.Tensor:
+    return future_latent_loss(fdm_prediction(model, latent, batch), target)
+
+
+def stage1_loss(model: SlimModel, ema: EmaEncoder | None, batch: Batch,
                 generator: torch.Generator | None) -> dict[str, torch.Tensor]:
+    """Returns the loss, its two terms and, detached for diagnostics, the online future latent
+    ``future`` (B, Nc, Dv), the FDM target ``fdm_target`` and prediction ``fdm_prediction`` (B, Nz, Dv).
+    ``ema=None`` is the no-EMA ablation: the target is the online encoder's own (stop-gradient) Z_{t+H}."""
     if batch.future_images is None:
         raise ValueError("Stage 1 needs future_images (the views at t+H)")
     # One online pass over both times. The IDM condition is the online encoder's future latent (gradients
     # flow, as in the public code); the FDM target comes from the EMA encoder, against collapse.
     both = model.encode_views(torch.cat([batch.images, batch.future_images]))           # (2B, Nc, Dv)
     latent, future = both.chunk(2)                                                      # 2 x (B, Nc, Dv)
-    target = ema(batch.future_images)                                                   # (B, Nz, Dv)
+    target = ema(batch.future_images) if ema is not None else future.detach()           # (B, Nz, Dv)
     idm = flow_matching_loss(model, "idm", latent, batch, generator, future=future)
-    fdm = fdm_loss(model, latent, batch, target)
+    prediction = fdm_prediction(model, latent, batch)                                   # (B, Nz, Dv)
+    fdm = future_latent_loss(prediction, target)
     loss = model.cfg.idm_weight * idm + model.cfg.fdm_weight * fdm
-    return {"loss": loss, "idm": idm.detach(), "fdm": fdm.detach()}
+    return {"loss": loss, "idm": idm.detach(), "fdm": fdm.detach(), "future": future.detach(),
+            "fdm_target": target.detach(), "fdm_prediction": prediction.detach()}
 
 
 def stage2_loss(model: SlimModel, batch: Batch, generator: torch.Generator | None) -> dict[str, torch.Tensor]:

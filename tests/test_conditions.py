@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from slim_envs.conditions import available_conditions
+from slim_envs.conditions.distractor import convex_hull_2d, distance_to_polygon
 from slim_envs.env import make
 from slim_envs.protocol import CONDITIONS
 from slim_envs.tasks import available_tasks
@@ -55,9 +56,18 @@ def test_perturbation_varies_by_trial_and_replays_exactly():
     assert not np.array_equal(imgs[0][0], imgs[1][0])
 
 
-def test_distractors_are_clear_of_task_objects():
-    for trial in range(6):
-        env = make("carrot_in_bowl", "distractor", trial, render=False)
+def test_polygon_distance():
+    square = convex_hull_2d(np.array([[0, 0], [1, 0], [1, 1], [0, 1], [0.5, 0.5]]))
+    assert len(square) == 4
+    assert distance_to_polygon(np.array([0.5, 0.5]), square) == 0.0
+    assert np.isclose(distance_to_polygon(np.array([2.0, 0.5]), square), 1.0)
+    assert np.isclose(distance_to_polygon(np.array([2.0, 2.0]), square), np.sqrt(2))
+
+
+@pytest.mark.parametrize("task_id", available_tasks())
+def test_distractors_are_clear_of_task_objects(task_id):
+    for trial in range(10):   # every protocol trial must place its distractors
+        env = make(task_id, "distractor", trial, render=False)
         env.reset()
         task, physics = env.task, env.physics
         active = [(n, e) for n, (e, f) in task.distractors.items()
@@ -65,11 +75,11 @@ def test_distractors_are_clear_of_task_objects():
         assert 2 <= len(active) <= 5
         for _, ent in active:
             pos = physics.bind(task._frames[id(ent)]).xpos
-            for name, obj in task.task_objects.items():
-                gap = np.linalg.norm(pos[:2] - task.object_pose(physics, name)[0][:2])
-                assert gap > task.footprint(physics, ent) + task.footprint(physics, obj)
-        # They rest on the table: nothing falls or flies after a second.
-        for _ in range(20):
+            for obj in task.all_objects.values():
+                hull = convex_hull_2d(task.world_outline(physics, obj))
+                assert distance_to_polygon(pos[:2], hull) > task.footprint(physics, ent)
+        # They rest on the table: nothing falls or flies after half a second.
+        for _ in range(10):
             env.step(np.zeros(7, np.float32))
         for _, ent in active:
             z = physics.bind(task._frames[id(ent)]).xpos[2]

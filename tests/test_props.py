@@ -10,15 +10,24 @@ from slim_envs.assets_gen import default_assets_dir
 from slim_envs.props import (DISTRACTORS, HELDOUT_TEXTURES, NOMINAL_TEXTURES, PROPS, TASK_PROPS, add_texture_material,
                              make_prop, prop_spec)
 
-# The two solver settings the benchmark may use: MuJoCo's defaults, and the faster one from
-# NOTES-robot.md (5 ms steps, elliptic cones, impratio 10).
-SETTINGS = {"fine": dict(timestep=0.002), "fast": dict(timestep=0.005, cone="elliptic", impratio=10)}
+# Solver settings the benchmark may run: MuJoCo's defaults; the same with libccd instead of native CCD
+# (the Jaco's bundled common.xml sets nativeccd="disable", so every scene with the robot has it); and the
+# faster setting from NOTES-robot.md (5 ms steps, elliptic cones, impratio 10) with the Jaco's flag.
+SETTINGS = {
+    "default": dict(timestep=0.002),
+    "fine": dict(timestep=0.002, nativeccd="disable"),
+    "fast": dict(timestep=0.005, cone="elliptic", impratio=10, nativeccd="disable"),
+}
 
 
 def _world(setting: str):
     root = mjcf.RootElement()
+    root.compiler.angle = "radian"      # every euler in these tests is in radians
     for key, value in SETTINGS[setting].items():
-        setattr(root.option, key, value)
+        if key == "nativeccd":
+            root.option.flag.nativeccd = value
+        else:
+            setattr(root.option, key, value)
     root.worldbody.add("geom", name="table", type="plane", size=(1, 1, 0.1))
     return root
 
@@ -62,7 +71,7 @@ def test_prop_compiles_with_its_mass_groups_and_sites(name):
         if geom.name.startswith("visual"):
             assert (geom.contype, geom.conaffinity, geom.group) == (0, 0, 2)
         else:
-            assert geom.group == 3 and geom.contype is None and geom.friction[0] == 1.0
+            assert geom.group == 3 and geom.contype is None and tuple(geom.friction) == spec.friction
     assert model.find("site", "center") is not None
     assert not model.find_all("joint"), "free props get their joint from the caller"
 
@@ -99,19 +108,30 @@ def test_carrot_dropped_into_bowl_rests_inside(setting, pose):
 
 @pytest.mark.parametrize("setting", SETTINGS)
 def test_three_plates_stack_level(setting):
+    """Place plates one by one, as the task does: each released 2 cm above its resting height and 8 mm
+    off the centre of the plate below; each must slide into the rim and land flat on the floor below."""
     plate = prop_spec("plate")
     root = _world(setting)
-    # Each plate released 5 mm off the centre of the one below and 2 cm above its resting height.
-    frames = [_add(root, "plate", (0.004 * k, -0.003 * k, (plate.dims["nest_offset"] + 0.02) * k), (0, 0, 0.4 * k),
-                   model_name=f"plate_{k}", color=c)[1] for k, c in enumerate(plate.colors)]
-    physics = _simulate(root, 1.5)
+    frames = [_add(root, "plate", (0.3 * k, 0, 0), model_name=f"plate_{k}", color=c)[1]
+              for k, c in enumerate(plate.colors)]
+    physics = mjcf.Physics.from_mjcf_model(root)
+    steps = int(round(0.8 / physics.model.opt.timestep))
+    for k in range(len(frames)):
+        if k:
+            below = physics.bind(frames[k - 1]).xpos
+            joint = physics.bind(frames[k].freejoint)
+            joint.qpos = [below[0] + 0.008 * np.cos(2.0 * k), below[1] + 0.008 * np.sin(2.0 * k),
+                          below[2] + plate.dims["nest_offset"] + 0.02, 1, 0, 0, 0]
+            joint.qvel = 0
+        for _ in range(steps):
+            mujoco.mj_step(physics.model.ptr, physics.data.ptr)
     heights = np.array([physics.bind(f).xpos[2] for f in frames])
     assert abs(heights[0]) < 0.001
-    assert np.allclose(np.diff(heights), plate.dims["nest_offset"], atol=0.002)
+    assert np.allclose(np.diff(heights), plate.dims["nest_offset"], atol=0.0015)
     for f in frames:
         assert _at_rest(physics, f)
-        assert physics.bind(f).xmat.reshape(3, 3)[2, 2] > np.cos(np.radians(4))      # level, not perched
-        assert np.hypot(*(physics.bind(f).xpos[:2] - physics.bind(frames[0]).xpos[:2])) < 0.012
+        assert physics.bind(f).xmat.reshape(3, 3)[2, 2] > np.cos(np.radians(2))      # level, not perched
+        assert np.hypot(*(physics.bind(f).xpos[:2] - physics.bind(frames[0]).xpos[:2])) < 0.01
 
 
 @pytest.mark.parametrize("setting", SETTINGS)
@@ -126,9 +146,24 @@ def test_toast_stands_in_the_toaster_slot(setting):
     pose = physics.bind(frame)
     assert pose.xpos[2] == pytest.approx(floor_z + toast.dims["height"] / 2, abs=0.004)
     sticking_out = pose.xpos[2] + toast.dims["height"] / 2 - toaster.dims["height"]
-    assert 0.03 < sticking_out < 0.045              # enough above the toaster for the fingertips
+    assert 0.045 < sticking_out < 0.055             # enough above the toaster for the fingertips
     assert pose.xmat.reshape(3, 3)[2, 2] > np.cos(np.radians(15))     # still upright
     assert _at_rest(physics, frame)
+
+
+@pytest.mark.parametrize("setting", SETTINGS)
+def test_toast_laid_on_a_plate_rests_on_it(setting):
+    plate, toast = prop_spec("plate"), prop_spec("toast")
+    root = _world(setting)
+    _, plate_frame = _add(root, "plate", (0, 0, 0))
+    # Face down (faces normal to z), released 3 cm above the rim and a little off centre.
+    _, toast_frame = _add(root, "toast", (0.01, -0.005, plate.dims["height"] + toast.dims["thickness"] / 2 + 0.03),
+                          (np.pi / 2, 0, 0.3))
+    physics = _simulate(root, 1.5)
+    rel = physics.bind(toast_frame).xpos - physics.bind(plate_frame).xpos
+    assert np.hypot(rel[0], rel[1]) < 0.03
+    assert plate.dims["floor_z"] < rel[2] < plate.dims["height"] + toast.dims["thickness"]
+    assert _at_rest(physics, toast_frame) and _at_rest(physics, plate_frame)
 
 
 @pytest.mark.parametrize("setting", SETTINGS)

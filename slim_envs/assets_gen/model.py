@@ -44,3 +44,4 @@ class PropAsset:
     static: bool = False           # True: attach fixed (no freejoint)
     graspable: bool = False        # True: torsional friction (condim 4) so pinch grasps do not spin
     colors: dict = field(default_factory=dict)  # optional named material variants for the main part
+    friction: tuple | None = None  # (sliding, torsional, rolling) when not props.FRICTION

@@ -88,14 +88,17 @@ def _eraser(p: EraserParams) -> PropAsset:
     return PropAsset(
         name="eraser",
         doc=("Whiteboard eraser, felt face down; origin at the centre of the felt face (z = 0), long axis "
-             "along x, handle on top (3 cm across y: grasp it by closing the fingers along y)."),
+             "along x, a 3 cm handle on top. Grasp it closing the fingers along y, pinch site at "
+             "z = dims['grasp_z'] (the fingertips then hold the body and the handle's sides)."),
         mass=p.mass,
         visual=[VisualPart("", merge([body, handle]), "eraser_blue", 30.0), VisualPart("felt", felt, "felt", 30.0)],
         collision=[box_part((-L / 2, -W / 2, 0.0), (L / 2, W / 2, top_body)),
                    box_part((-hl, -hw, top_body), (hl, hw, p.height))],
         sites={"center": (0.0, 0.0, p.height / 2), "felt": (0.0, 0.0, 0.0), "handle": (0.0, 0.0, p.height)},
+        # grasp_z: pinch-site height that held in a mocap-hand check (fingers closing along y around the
+        # body; higher, the curling fingertips land on top of the handle and tip the eraser over).
         dims={"length": L, "width": W, "height": p.height, "handle_width": p.handle_width,
-              "handle_length": p.handle_length, "felt_half": [L / 2, W / 2]},
+              "handle_length": p.handle_length, "felt_half": [L / 2, W / 2], "grasp_z": 0.012},
         graspable=True,
     )
 

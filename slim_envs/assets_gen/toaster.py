@@ -1,8 +1,10 @@
 """Toaster (static, one slot along +x) and a slice of toast that stands in the slot.
 
 The slot is `slot_length x slot_width` and its floor (the raised carriage, as in a toaster that has
-popped up) sits `carriage_depth` below the top, so a 10 cm slice stands with ~3.5 cm above the top for
-the fingers. Visually the slot is a dark opening on the top; the body's collision is five boxes
+popped up) sits `carriage_depth` below the top, so a 10 cm slice stands with 5 cm above the top. Why 5:
+the Jaco's fingertips curl in over a thin slice, so they must start beside it, ~2.5 cm below its top,
+and still clear the toaster; in a mocap-hand check (fingers at 1 N m) a slice sticking out 4.5 cm was
+lifted from one hand height only, 5 cm from a 5 mm band (pinch site 1-1.5 cm above the toaster top). Visually the slot is a dark opening on the top; the body's collision is five boxes
 framing the slot (below, both ends, both sides).
 """
 from __future__ import annotations
@@ -22,7 +24,7 @@ class ToasterParams:
     height: float = 0.16
     slot_length: float = 0.125
     slot_width: float = 0.025
-    carriage_depth: float = 0.065  # slot floor below the top
+    carriage_depth: float = 0.05   # slot floor below the top (the slice sticks out 10 - 5 cm)
     corner_radius: float = 0.018
     mass: float = 1.6
 
@@ -134,7 +136,8 @@ def build(p: ToasterParams = ToasterParams(), t: ToastParams = ToastParams()) ->
         sites={"center": (0.0, 0.0, p.height / 2), "slot": (0.0, 0.0, p.height),
                "slot_floor": (0.0, 0.0, p.height - p.carriage_depth)},
         dims={"length": p.length, "width": p.width, "height": p.height, "slot_length": p.slot_length,
-              "slot_width": p.slot_width, "carriage_depth": p.carriage_depth},
+              "slot_width": p.slot_width, "carriage_depth": p.carriage_depth,
+              "toast_grasp_z": p.height + 0.012},
         static=True,
     )
     return [toaster, _toast(t)]

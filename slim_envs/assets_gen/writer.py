@@ -53,6 +53,6 @@ def write_prop(asset: PropAsset, out_dir: Path) -> None:
         "name": asset.name, "doc": asset.doc, "mass": asset.mass, "static": asset.static,
         "graspable": asset.graspable, "visual": visual, "collision": collision, "materials": materials,
         "colors": asset.colors, "bounds": bounds, "sites": {k: list(v) for k, v in asset.sites.items()},
-        "dims": asset.dims,
+        "dims": asset.dims, "friction": list(asset.friction) if asset.friction is not None else None,
     }
     (folder / "prop.json").write_text(dumps_json(meta), newline="\n")

@@ -2,8 +2,9 @@
 
 All distractor props are in the scene; each episode draws how many to use, which, and where (from the
 perturbation stream). Unused ones are parked out of view with collisions off and gravity compensated.
-Placement keeps a clearance from every task object's footprint (its horizontal radius in the compiled
-model) and from each other, inside the reachable table region.
+Placement keeps a clearance from every task object's outline (the convex hull of its collision geometry
+in the table plane, so a long whiteboard or a toaster keeps its real shape) and from each other, inside
+the visible table region in front of the robot.
 """
 from __future__ import annotations
 
@@ -22,24 +23,26 @@ PARK_ORIGIN = np.array([3.0, 3.0, 0.5])    # outside the room: never seen, never
 class DistractorCondition(Condition):
     props: tuple[str, ...] = DISTRACTORS
     count_range: tuple[int, int] = (2, 5)          # inclusive
-    region_low: tuple[float, float] = (-0.38, 0.22)
-    region_high: tuple[float, float] = (0.38, 0.72)
+    region_low: tuple[float, float] = (-0.45, 0.18)   # visible table area in front of the robot base
+    region_high: tuple[float, float] = (0.45, 0.78)
     clearance: float = 0.04                         # gap between footprints (m)
     max_tries: int = 2000
 
     def apply_to_scene(self, task, rng) -> None:
         task.distractors = {}
-        for name in self.props:
+        for k, name in enumerate(self.props):
             entity = make_prop(name, model_name=f"distractor_{name}")
-            task.distractors[name] = (entity, task.attach_free(entity))
+            frame = task.attach_free(entity)
+            # Default pose (qpos0) parked apart, so a reset never starts with bodies piled up at the origin.
+            frame.pos = park_position(k)
+            task.distractors[name] = (entity, frame)
 
     def initialize_episode(self, task, physics, rng: np.random.Generator) -> None:
         model, data = physics.model.ptr, physics.data.ptr
         names = list(task.distractors)
         count = int(rng.integers(self.count_range[0], self.count_range[1] + 1))
         chosen = [names[i] for i in rng.choice(len(names), size=count, replace=False)]
-        obstacles = [(task.object_pose(physics, n)[0][:2], task.footprint(physics, ent))
-                     for n, ent in task.task_objects.items()]
+        hulls = [convex_hull_2d(task.world_outline(physics, ent)) for ent in task.all_objects.values()]
         placed = []
         for k, name in enumerate(names):
             entity, frame = task.distractors[name]
@@ -50,7 +53,7 @@ class DistractorCondition(Condition):
             data.qvel[dof:dof + 6] = 0.0
             if name in chosen:
                 radius = task.footprint(physics, entity)
-                xy = self._free_spot(rng, radius, obstacles + placed)
+                xy = self._free_spot(rng, radius, hulls, placed)
                 placed.append((xy, radius))
                 data.qpos[adr:adr + 3] = (xy[0], xy[1], task.rest_height(physics, entity))
                 data.qpos[adr + 3:adr + 7] = quat_mul(yaw_quat(rng.uniform(0, 2 * np.pi)), np.array([1.0, 0, 0, 0]))
@@ -58,19 +61,57 @@ class DistractorCondition(Condition):
                 model.geom_conaffinity[geoms] = 1
                 model.body_gravcomp[body] = 0.0
             else:
-                data.qpos[adr:adr + 3] = PARK_ORIGIN + np.array([0.4 * k, 0.0, 0.0])
+                data.qpos[adr:adr + 3] = park_position(k)
                 data.qpos[adr + 3:adr + 7] = (1.0, 0.0, 0.0, 0.0)
                 model.geom_contype[geoms] = 0
                 model.geom_conaffinity[geoms] = 0
                 model.body_gravcomp[body] = 1.0
 
-    def _free_spot(self, rng, radius: float, taken: list) -> np.ndarray:
+    def _free_spot(self, rng, radius: float, hulls: list[np.ndarray], placed: list) -> np.ndarray:
         low, high = np.asarray(self.region_low), np.asarray(self.region_high)
         for _ in range(self.max_tries):
             xy = rng.uniform(low + radius, high - radius)
-            if all(np.linalg.norm(xy - c) >= radius + r + self.clearance for c, r in taken):
+            if (all(distance_to_polygon(xy, hull) >= radius + self.clearance for hull in hulls)
+                    and all(np.linalg.norm(xy - c) >= radius + r + self.clearance for c, r in placed)):
                 return xy
         raise RuntimeError("could not place a distractor clear of the task objects; the region is too crowded")
+
+
+def park_position(k: int) -> np.ndarray:
+    return PARK_ORIGIN + np.array([0.4 * k, 0.0, 0.0])
+
+
+def convex_hull_2d(points: np.ndarray) -> np.ndarray:
+    """Counter-clockwise convex hull of 2-D points (monotone chain)."""
+    pts = np.unique(np.round(np.asarray(points, float), 6), axis=0)
+    if len(pts) <= 2:
+        return pts
+
+    def turn(o, a, b):   # z of the 2-D cross product (a - o) x (b - o)
+        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+    def half(seq):
+        out = []
+        for p in seq:
+            while len(out) >= 2 and turn(out[-2], out[-1], p) <= 0:
+                out.pop()
+            out.append(p)
+        return out
+
+    lower, upper = half(pts), half(pts[::-1])
+    return np.array(lower[:-1] + upper[:-1])
+
+
+def distance_to_polygon(point: np.ndarray, hull: np.ndarray) -> float:
+    """0 inside a convex CCW polygon, else the distance to its boundary."""
+    if len(hull) == 1:
+        return float(np.linalg.norm(point - hull[0]))
+    edges = np.roll(hull, -1, axis=0) - hull
+    rel = point - hull
+    if len(hull) >= 3 and np.all(edges[:, 0] * rel[:, 1] - edges[:, 1] * rel[:, 0] >= 0):
+        return 0.0
+    t = np.clip(np.einsum("ij,ij->i", rel, edges) / np.einsum("ij,ij->i", edges, edges), 0.0, 1.0)
+    return float(np.min(np.linalg.norm(rel - t[:, None] * edges, axis=1)))
 
 
 DISTRACTOR = DistractorCondition("distractor", "2-5 task-irrelevant objects placed clear of the task objects")

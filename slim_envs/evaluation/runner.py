@@ -21,6 +21,7 @@ from slim_envs import protocol
 from slim_envs.evaluation.episode import EpisodeKey, run_episode
 from slim_envs.evaluation.provenance import protocol_block
 from slim_envs.evaluation.results import aggregate, markdown_table, sort_records
+from slim_envs.evaluation.video import VideoWriter, video_relpath
 
 
 @dataclasses.dataclass(frozen=True)
@@ -36,6 +37,10 @@ class EvalConfig:
     record_actions: bool = False
     render_mode: str = "fast"
     image_size: int = 224
+    backend: str = "local"          # "local" (processes on this machine) or "ray"
+    ray_address: str | None = None  # None: start a local Ray instance; "auto" or host:port: join a cluster
+    video: bool = False             # write OUT/videos/<task>/<condition>/<trial>.mp4 (both views)
+    figures: bool = True            # write OUT/progress.png and OUT/conditions_trial0.png
 
     def keys(self) -> list[EpisodeKey]:
         return [EpisodeKey(t, c, i) for t in self.tasks for c in self.conditions for i in range(self.trials)]
@@ -74,8 +79,11 @@ def _worker_run(key: EpisodeKey) -> dict:
         policy = _worker_policy()
     except Exception as exc:   # noqa: BLE001 - a policy that cannot load fails every episode, visibly
         raise RuntimeError(f"could not load policy {cfg.policy!r}: {exc}") from exc
+    video = VideoWriter(Path(cfg.out) / video_relpath(key)) if cfg.video else None
     record = run_episode(env, policy, key, replan=cfg.replan, policy_timeout_s=cfg.policy_timeout_s,
-                         record_actions=cfg.record_actions)
+                         record_actions=cfg.record_actions, frame_callback=video.add if video else None)
+    if video is not None:
+        record["video_path"] = str(video_relpath(key)) if video.close() else None
     if record.get("error"):
         # A failed policy may be left in a broken state (a dead connection, a stuck thread): rebuild it.
         try:
@@ -135,6 +143,8 @@ def _check_run_identity(out: Path, cfg: EvalConfig) -> None:
 
 
 def run_eval(cfg: EvalConfig, *, show_progress: bool = True) -> dict:
+    if cfg.backend not in BACKENDS:
+        raise ValueError(f"unknown backend {cfg.backend!r}; valid backends: {', '.join(BACKENDS)}")
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     _check_run_identity(out, cfg)
@@ -164,17 +174,8 @@ def run_eval(cfg: EvalConfig, *, show_progress: bool = True) -> dict:
             bar.update(1)
             bar.set_postfix_str(f"{rec['task']}/{rec['condition']}/{rec['trial']} score={rec['score']}")
 
-        if cfg.workers <= 1:
-            _worker_init(cfg)
-            for key in todo:
-                finish(_worker_run(key))
-        else:
-            ctx = multiprocessing.get_context("spawn")   # fresh interpreters: no inherited GL or RNG state
-            with concurrent.futures.ProcessPoolExecutor(cfg.workers, mp_context=ctx, initializer=_worker_init,
-                                                        initargs=(cfg,)) as pool:
-                futures = [pool.submit(_worker_run, key) for key in todo]
-                for fut in concurrent.futures.as_completed(futures):
-                    finish(fut.result())
+        for rec in _execute(cfg, todo):
+            finish(rec)
     bar.close()
     elapsed = time.perf_counter() - start
     records = sort_records(list(done.values()))
@@ -182,7 +183,34 @@ def run_eval(cfg: EvalConfig, *, show_progress: bool = True) -> dict:
     results["run"] = {"workers": cfg.workers, "episodes_run_now": len(todo), "wall_time_s": round(elapsed, 2)}
     _write_json_atomic(out / "results.json", results)
     (out / "results.md").write_text(markdown_table(results["aggregate"]) + "\n")
+    if cfg.figures:
+        from slim_envs.evaluation.figures import conditions_sheet, progress_bar_chart
+        progress_bar_chart(results["aggregate"], out / "progress.png", title=f"policy: {cfg.policy}")
+        conditions_sheet(cfg.tasks, cfg.conditions, 0, out / "conditions_trial0.png")
     return results
+
+
+BACKENDS = ("local", "ray")
+
+
+def _execute(cfg: EvalConfig, todo: list[EpisodeKey]):
+    """Yield episode records as they finish, on the configured backend."""
+    if not todo:
+        return
+    if cfg.backend == "ray":
+        from slim_envs.evaluation.ray_backend import run_on_ray
+        yield from run_on_ray(cfg, todo)
+    elif cfg.workers <= 1:
+        _worker_init(cfg)
+        for key in todo:
+            yield _worker_run(key)
+    else:
+        ctx = multiprocessing.get_context("spawn")   # fresh interpreters: no inherited GL or RNG state
+        with concurrent.futures.ProcessPoolExecutor(cfg.workers, mp_context=ctx, initializer=_worker_init,
+                                                    initargs=(cfg,)) as pool:
+            futures = [pool.submit(_worker_run, key) for key in todo]
+            for fut in concurrent.futures.as_completed(futures):
+                yield fut.result()
 
 
 def build_results(cfg: EvalConfig, records: list[dict]) -> dict:

@@ -9,6 +9,10 @@ from slim_envs.policies.base import Policy
 
 _EXPERTS = {
     "carrot_in_bowl": "slim_envs.experts.carrot_in_bowl:CarrotInBowlExpert",
+    "plate_stack": "slim_envs.experts.plate_stack:PlateStackExpert",
+    "toast_to_plate": "slim_envs.experts.toast_to_plate:ToastToPlateExpert",
+    "block_stack": "slim_envs.experts.block_stack:BlockStackExpert",
+    "wipe_board": "slim_envs.experts.wipe_board:WipeBoardExpert",
 }
 
 

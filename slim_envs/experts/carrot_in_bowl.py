@@ -12,13 +12,20 @@ APPROACH_Z = 0.12
 CARRY_Z = 0.16
 GRASP_DZ = -0.006         # tool centre this far below the carrot's origin height (the fingertips then wrap
                           # below the root's equator without reaching the table)
-DROP_Z = 0.085            # tool centre height above the bowl bottom when releasing
+RELEASE_Z = 0.035         # carrot centre height above the bowl bottom when releasing: it rests at ~0.02,
+                          # and a longer fall punches the soft contact through the bowl's 6 mm floor
+RELEASE_END_Z = 0.03      # ... and its lower end at least this high, so a carrot tilted in the grasp is not
+                          # pushed into the floor by the hand
+CARROT_HALF_LENGTH = 0.06
 CROWN_OFFSET = 0.02       # grasp this far from the carrot's origin toward the thick crown end (m): the
                           # root is widest there and its centre of mass sits 1.5 cm crown-ward
 LIFT_SPEED = 0.4          # fraction of the maximum step while lifting (a jerk shakes the carrot loose)
 CARRY_SPEED = 0.5
+LOWER_SPEED = 0.6
 CLOSE_MIN_STEPS = 10      # keep squeezing at least this long before lifting
 PINCH_OFFSET = -0.013     # the fingers close on a point 1.3 cm along the tool site's -y axis
+RELEASE_GRIPPER = -0.2    # open only to closure 0.4 inside the bowl: enough to free the carrot (pinched at
+                          # ~0.8); wider, the thumb presses on the bowl wall and the fingers stall
 GRASP_JITTER = 0.004      # m, seeded noise on the grasp point (x, y)
 DROP_JITTER = 0.01        # m, seeded noise on where the carrot's centre is released over the bowl
 
@@ -70,7 +77,11 @@ class CarrotInBowlExpert(ScriptedExpert):
 
         def drop_pose(o):
             point, quat = carry_pose(o)
-            return np.array([point[0], point[1], float(o["privileged"]["bowl_pos"][2]) + DROP_Z]), quat
+            p = o["privileged"]
+            # Height for the carrot's centre, then the tool centre at the offset it holds the carrot at now.
+            drop = max(RELEASE_Z, RELEASE_END_Z + CARROT_HALF_LENGTH * abs(quat_axis(p["carrot_quat"], 0)[2]))
+            tcp_above_carrot = self.tcp(o)[0][2] - float(p["carrot_pos"][2])
+            return np.array([point[0], point[1], float(p["bowl_pos"][2]) + drop + tcp_above_carrot]), quat
 
         grasped = lambda o: hold(o, "grasp", grasp_pose)
         released = lambda o: hold(o, "release", self.tcp)
@@ -83,8 +94,10 @@ class CarrotInBowlExpert(ScriptedExpert):
                   max_steps=80, speed=LIFT_SPEED),
             Phase("carry", carry_pose, CLOSE, lambda o, e: e.at_target(o, e.phases[4], 0.015),
                   max_steps=150, speed=CARRY_SPEED),
-            Phase("lower", drop_pose, CLOSE, lambda o, e: e.at_target(o, e.phases[5], 0.01), max_steps=60, speed=0.6),
-            Phase("release", released, OPEN, lambda o, e: e.gripper_closure(o) < 0.1, max_steps=20),
-            Phase("retreat", at_height(released, CARRY_Z), OPEN, lambda o, e: e.tcp(o)[0][2] > CARRY_Z - 0.02,
-                  max_steps=40),
+            Phase("lower", drop_pose, CLOSE, lambda o, e: e.at_target(o, e.phases[5]), max_steps=60,
+                  speed=LOWER_SPEED),
+            Phase("release", released, RELEASE_GRIPPER, lambda o, e: e.gripper_closure(o) < 0.45, max_steps=20),
+            Phase("retreat", at_height(released, CARRY_Z), RELEASE_GRIPPER,
+                  lambda o, e: e.tcp(o)[0][2] > CARRY_Z - 0.02, max_steps=40),
+            Phase("open", at_height(released, CARRY_Z), OPEN, lambda o, e: e.gripper_closure(o) < 0.1, max_steps=20),
         ]

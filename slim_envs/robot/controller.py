@@ -5,7 +5,9 @@ exactly instead of letting it drift). The target is kept within ``max_lead_*`` o
 blocked arm (pushing into the table) cannot wind up, and inside a workspace box. Every
 ``ik_every`` physics substeps the controller solves damped least squares on the tool-site Jacobian for the
 joint velocities that close the pose error at ``gain`` 1/s, drops limited joints that would move
-further into their limit, and scales all joint velocities uniformly to stay inside the actuators' limits.
+further into their limit, and scales all joint velocities uniformly to stay inside the actuators' limits
+and slow enough that every joint can still brake to a stop within its share of the remaining error (the
+joints' large armature and limited torque otherwise overshoot: 15% on a 0.5 rad turn, 6 mm on a 10 cm move).
 """
 from __future__ import annotations
 
@@ -27,6 +29,10 @@ class ControllerConfig:
     workspace_low: tuple[float, float, float] = (-0.45, 0.05, -0.01)
     workspace_high: tuple[float, float, float] = (0.45, 0.80, 0.60)
     finger_gain: float = 20.0          # 1/s: finger velocity command per rad of closure error
+    # Fraction of each arm actuator's torque limit that braking may count on. The Jaco's joints carry
+    # 2-4 kg m^2 of armature, so at full speed they need ~0.1 rad to stop; commanding more than they can
+    # brake within the remaining error made the tool overshoot rotations by 15% and ring for 1.5 s.
+    brake_fraction: float = 0.8
 
 
 def quat_from_axis_angle(vec: np.ndarray) -> np.ndarray:
@@ -56,7 +62,7 @@ class EndEffectorController:
 
     def __init__(self, config: ControllerConfig, *, site_id: int, dof_ids: np.ndarray, qpos_ids: np.ndarray,
                  actuator_ids: np.ndarray, velocity_limits: np.ndarray, joint_ranges: np.ndarray,
-                 joint_limited: np.ndarray):
+                 joint_limited: np.ndarray, torque_limits: np.ndarray):
         self.config = config
         self._site = site_id
         self._dofs = dof_ids
@@ -65,12 +71,14 @@ class EndEffectorController:
         self._vmax = velocity_limits
         self._range = joint_ranges
         self._limited = joint_limited
+        self._force = torque_limits
         self._low = np.asarray(config.workspace_low)
         self._high = np.asarray(config.workspace_high)
         self.target_pos = np.zeros(3)
         self.target_quat = np.array([1.0, 0.0, 0.0, 0.0])
         self._jacp = None
         self._jacr = None
+        self._decel = None
 
     def site_pose(self, data) -> tuple[np.ndarray, np.ndarray]:
         quat = np.empty(4)
@@ -82,6 +90,11 @@ class EndEffectorController:
         self.target_pos, self.target_quat = self.site_pose(data)
         self._jacp = np.zeros((3, model.nv))
         self._jacr = np.zeros((3, model.nv))
+        # Braking deceleration per joint; the inertia is mostly the joints' armature, so the home pose's
+        # value serves everywhere.
+        inertia = np.zeros((model.nv, model.nv))
+        mujoco.mj_fullM(model, data, inertia)
+        self._decel = self.config.brake_fraction * self._force / np.diag(inertia)[self._dofs]
         data.ctrl[self._act] = 0.0
 
     def set_delta(self, data, delta_pos: np.ndarray, delta_rot: np.ndarray) -> None:
@@ -119,7 +132,11 @@ class EndEffectorController:
             jac[:, blocked] = 0.0
             qvel = self._solve(jac, twist)
             qvel[blocked] = 0.0
-        scale = np.max(np.abs(qvel) / self._vmax)
+        # Each joint must be able to stop within its share of the remaining error (qvel / gain):
+        # |qvel| <= sqrt(2 * decel * error). Scaling all joints by one factor keeps the tool's path straight.
+        speed = np.abs(qvel)
+        brake_speed = np.sqrt(2.0 * self._decel * speed / cfg.gain)
+        scale = np.max(speed / np.minimum(self._vmax, brake_speed + 1e-12))
         if scale > 1.0:
             qvel = qvel / scale
         data.ctrl[self._act] = qvel

@@ -43,6 +43,12 @@ class JacoRobot(Robot):
         for i, act in enumerate(self._hand.actuators):
             force = FINGER_FORCE * (2.0 if i == 0 else 1.0)
             act.forcerange = (-force, force)
+        # Gravity compensation must be in the MJCF: MuJoCo sizes it at compile time (model.ngravcomp), so
+        # setting body_gravcomp afterwards does nothing. (Attachment frames carry no attribute of their own.)
+        for part in (self._arm, self._hand):
+            for body in part.mjcf_model.find_all("body"):
+                if body.tag == "body" and "gravcomp" in body.spec.attributes:
+                    body.gravcomp = 1.0
         self._add_wrist_camera()
         self._controller_config = controller
         self._controller: EndEffectorController | None = None
@@ -77,11 +83,6 @@ class JacoRobot(Robot):
 
     def after_compile(self, physics) -> None:
         model = physics.model.ptr
-        # Gravity compensation is set on the compiled model: dm_control's MJCF schema rejects the
-        # attribute on nested bodies.
-        for part in (self._arm, self._hand):
-            for body in part.mjcf_model.find_all("body", exclude_attachments=True):
-                model.body_gravcomp[physics.bind(body).element_id] = 1.0
         joints = physics.bind(self._arm.joints)
         actuators = physics.bind(self._arm.actuators)
         limited = np.asarray(joints.limited, bool) if joints.limited is not None else np.zeros(6, bool)
@@ -96,7 +97,8 @@ class JacoRobot(Robot):
         self._controller = EndEffectorController(
             self._controller_config, site_id=self._site, dof_ids=self._arm_dofs, qpos_ids=self._arm_qpos,
             actuator_ids=self._arm_act, velocity_limits=np.asarray(actuators.ctrlrange)[:, 1].copy(),
-            joint_ranges=np.asarray(joints.range).copy(), joint_limited=limited)
+            joint_ranges=np.asarray(joints.range).copy(), joint_limited=limited,
+            torque_limits=np.asarray(actuators.forcerange)[:, 1].copy())
         hand_bodies = {int(physics.bind(b).element_id) for b in self._hand.mjcf_model.find_all("body")}
         geom_body = model.geom_bodyid
         collides = (model.geom_contype != 0) | (model.geom_conaffinity != 0)

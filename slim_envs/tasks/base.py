@@ -55,7 +55,8 @@ class TableTask(composer.Task):
         self.robot = JacoRobot()
         self.arena.attach(self.robot.entity)
         self._physics_options()
-        self.task_objects: dict[str, composer.Entity] = {}   # name -> free entity; define the layout
+        self.task_objects: dict[str, composer.Entity] = {}   # name -> free task object
+        self.static_objects: dict[str, composer.Entity] = {} # name -> fixed task object (toaster, board)
         self._frames: dict[int, object] = {}                  # id(entity) -> its attachment frame
         self.build_scene()
         self._trial = trial
@@ -84,14 +85,25 @@ class TableTask(composer.Task):
         opt.timestep = PHYSICS_TIMESTEP
         opt.cone = "elliptic"
         opt.impratio = 10            # stiff friction: grasps do not slip while carrying
-        opt.noslip_iterations = 0    # impratio does the job at a fraction of noslip's cost
+        # dm_control's Jaco model (kinova/common.xml) turns MuJoCo's native convex collision off for the whole
+        # scene. With the legacy collider the fingertip contacts on a pinched carrot jittered and it crept
+        # 0.5-1.5 cm out of the grasp in a 2 s carry (noslip_iterations=2 stopped that, at ~10% of the step
+        # time), and a carrot dropped into the bowl sometimes stuck inside its 6 mm floor. The native
+        # collider holds the pinch to < 1 mm of creep without noslip, frees the carrot, and is faster.
+        opt.flag.nativeccd = "enable"
+        opt.noslip_iterations = 0
 
     def add_object(self, name: str, entity: composer.Entity, free: bool = True) -> composer.Entity:
         frame = self.arena.add_free_entity(entity) if free else self.arena.attach(entity)
         self._frames[id(entity)] = frame
-        if free:
-            self.task_objects[name] = entity
+        (self.task_objects if free else self.static_objects)[name] = entity
         return entity
+
+    @property
+    def all_objects(self) -> dict[str, composer.Entity]:
+        """Free and static task objects: together they define the layout (digest, privileged poses,
+        keep-out areas for distractors)."""
+        return {**self.task_objects, **self.static_objects}
 
     def attach_free(self, entity: composer.Entity):
         """Add a free-moving entity that is not a task object (e.g. a distractor); returns its frame."""
@@ -125,6 +137,13 @@ class TableTask(composer.Task):
     def footprint(self, physics, entity) -> float:
         """Horizontal radius of an entity's collision geometry around its origin."""
         return float(np.linalg.norm(self.collision_points(physics, entity)[:, :2], axis=1).max())
+
+    def world_outline(self, physics, entity) -> np.ndarray:
+        """(N, 2) world-frame xy of the entity's collision points at its current pose (for keep-outs)."""
+        body = int(physics.bind(self._frames[id(entity)]).element_id)
+        data = physics.data.ptr
+        pts = self.collision_points(physics, entity) @ data.xmat[body].reshape(3, 3).T + data.xpos[body]
+        return pts[:, :2]
 
     @property
     def root_entity(self):
@@ -165,6 +184,8 @@ class TableTask(composer.Task):
         self._object_dof = {name: int(physics.bind(self._free_joint(ent)).dofadr)
                             for name, ent in self.task_objects.items()}
         self._geoms_of_body_tree = {}
+        self._mask_cache = {}
+        self._table_geoms = np.array([int(physics.bind(self.arena.table_top).element_id)])
 
     def _free_joint(self, entity):
         return self._frames[id(entity)].freejoint
@@ -219,13 +240,18 @@ class TableTask(composer.Task):
 
     # ----------------------------------------------------------------- observations and digests
     def object_pose(self, physics, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """World position and quaternion (w, x, y, z) of a task object, free or static."""
+        if name in self.static_objects:
+            body = int(physics.bind(self._frames[id(self.static_objects[name])]).element_id)
+            data = physics.data.ptr
+            return data.xpos[body].copy(), data.xquat[body].copy()
         adr = self._object_qpos[name]
         q = physics.data.ptr.qpos[adr:adr + 7]
         return q[0:3].copy(), q[3:7].copy()
 
     def privileged(self, physics) -> dict:
         out: dict = {"task": self.INFO.id}
-        for name in self.task_objects:
+        for name in self.all_objects:
             pos, quat = self.object_pose(physics, name)
             out[f"{name}_pos"] = pos
             out[f"{name}_quat"] = quat
@@ -234,7 +260,7 @@ class TableTask(composer.Task):
 
     def _compute_layout_digest(self, physics) -> str:
         h = hashlib.sha256()
-        for name in sorted(self.task_objects):
+        for name in sorted(self.all_objects):
             pos, quat = self.object_pose(physics, name)
             h.update(name.encode())
             h.update(np.round(np.concatenate([pos, quat]), 12).astype("<f8").tobytes())
@@ -261,8 +287,17 @@ class TableTask(composer.Task):
                 [g for g in range(model.ngeom) if model.geom_bodyid[g] in bodies and collides[g]], int)
         return self._geoms_of_body_tree[key]
 
-    @staticmethod
-    def contacts_between(physics, geoms_a: np.ndarray, geoms_b: np.ndarray) -> int:
+    def _geom_mask(self, physics, geoms: np.ndarray) -> np.ndarray:
+        """A boolean lookup over all geoms (cached per geom set): membership tests become indexing."""
+        key = (id(geoms), len(geoms))
+        cache = self.__dict__.setdefault("_mask_cache", {})
+        if key not in cache:
+            mask = np.zeros(physics.model.ptr.ngeom, bool)
+            mask[np.asarray(geoms, int)] = True
+            cache[key] = (geoms, mask)   # keep geoms alive so its id is not reused
+        return cache[key][1]
+
+    def contacts_between(self, physics, geoms_a: np.ndarray, geoms_b: np.ndarray) -> int:
         """Number of active contacts between two geom sets."""
         data = physics.data.ptr
         n = data.ncon
@@ -270,9 +305,8 @@ class TableTask(composer.Task):
             return 0
         g1 = data.contact.geom1[:n]
         g2 = data.contact.geom2[:n]
-        in_a1, in_a2 = np.isin(g1, geoms_a), np.isin(g2, geoms_a)
-        in_b1, in_b2 = np.isin(g1, geoms_b), np.isin(g2, geoms_b)
-        return int(np.count_nonzero((in_a1 & in_b2) | (in_a2 & in_b1)))
+        a, b = self._geom_mask(physics, geoms_a), self._geom_mask(physics, geoms_b)
+        return int(np.count_nonzero((a[g1] & b[g2]) | (a[g2] & b[g1])))
 
     def held_by_hand(self, physics, entity) -> bool:
         """At least two fingers touch the object (a pinch)."""
@@ -285,7 +319,7 @@ class TableTask(composer.Task):
         return self.contacts_between(physics, self.body_geoms(physics, entity), self.robot.hand_geom_ids(physics)) > 0
 
     def table_geoms(self, physics) -> np.ndarray:
-        return np.array([int(physics.bind(self.arena.table_top).element_id)])
+        return self._table_geoms
 
     def object_velocity(self, physics, name: str) -> np.ndarray:
         adr = self._object_dof[name]

@@ -62,3 +62,17 @@ def hangs():
 
 def fails_on_second_call():
     return FailsOnSecondCall()
+
+
+class SlowNoop(_Base):
+    """A well-behaved but slow policy: 8-step no-op chunks, 50 ms per call (a server to kill mid-run)."""
+
+    def act(self, observation):
+        time.sleep(0.05)
+        chunk = np.zeros((8, 7), np.float32)
+        chunk[:, 6] = -1.0
+        return chunk
+
+
+def slow_noop():
+    return SlowNoop()

@@ -1,0 +1,113 @@
+"""``slim-envs demos [generate options] | demos {verify,rerender,info} ...``.
+
+``slim-envs demos --tasks all --per-task 150 --out DIR`` generates (the bare form the docs use); the
+subcommands work on a generated directory. Heavy imports happen inside the commands so that building the
+``slim-envs`` parser stays cheap.
+"""
+from __future__ import annotations
+
+import argparse
+
+from slim_envs.spec import IMAGE_SIZE
+
+
+def _positive(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text}")
+    return value
+
+
+def cmd_generate(args) -> int:
+    from slim_envs.cli import _names
+    from slim_envs.conditions import available_conditions
+    from slim_envs.demos.generate import DemoConfig, generate, report_table
+    from slim_envs.demos.info import collect, write_stats
+    from slim_envs.tasks import available_tasks
+    if not args.out:
+        raise ValueError("--out is required to generate demos (slim-envs demos --tasks all --per-task N --out DIR)")
+    cfg = DemoConfig(tasks=_names("task", args.tasks, available_tasks()),
+                     conditions=_names("condition", args.conditions, available_conditions()),
+                     per_task=args.per_task, out=args.out, workers=args.workers, backend=args.backend,
+                     ray_address=args.ray_address, image_size=args.image_size, render_mode=args.render_mode,
+                     max_candidates=args.max_candidates)
+    reports = generate(cfg, show_progress=not args.quiet)
+    print(report_table(reports))
+    unfinished = [r for r in reports if r.status != "built"]
+    if len(unfinished) < len(reports):
+        stats = write_stats(args.out, collect(args.out))
+        print(f"\ndemo files in {args.out}; action/proprio normalisation statistics: {stats}")
+    for r in unfinished:
+        print(f"{r.task}/{r.condition}: only {r.demos} of {cfg.per_task} demos ({r.status}: the expert succeeded in "
+              f"{r.attempts - r.failures} of {r.attempts} attempts); no file written. Raise --max-candidates "
+              "or fix the expert, then re-run to resume.")
+    return 1 if unfinished else 0
+
+
+def cmd_verify(args) -> int:
+    from slim_envs.demos.verify import verify_dir
+    report = verify_dir(args.dir, replay=not args.no_replay, images=args.images, show_progress=not args.quiet)
+    print(report.text())
+    return 0 if report.ok else 1
+
+
+def cmd_rerender(args) -> int:
+    from slim_envs.demos.rerender import rerender
+    summaries = rerender(args.dir, args.condition, args.out, workers=args.workers, image_size=args.image_size,
+                         render_mode=args.render_mode, backend=args.backend, show_progress=not args.quiet)
+    for s in summaries:
+        note = " (already complete)" if s["skipped"] else (
+            f"; {s['interpenetration_steps']} step(s) where the arm or a task object passes through a body "
+            "only this condition has" if s["interpenetration_steps"] else "")
+        print(f"{args.out}/{s['file']}: {s['demos']} demos{note}")
+    return 0
+
+
+def cmd_info(args) -> int:
+    from slim_envs.demos.info import collect, text, write_stats
+    info = collect(args.dir)
+    print(text(info))
+    print(f"\nwrote {write_stats(args.dir, info)}")
+    return 0
+
+
+def add_demos_parser(subparsers) -> None:
+    p = subparsers.add_parser("demos", help="generate, verify, rerender and describe expert demonstrations (HDF5)",
+                              description="Generate demonstrations with the scripted experts (the bare form), or "
+                              "work on a generated directory with a subcommand.")
+    p.add_argument("--tasks", default="all", help="comma list or 'all' (the tasks implemented now)")
+    p.add_argument("--conditions", default="nominal", help="comma list or 'all' (default nominal)")
+    p.add_argument("--per-task", type=_positive, default=150, help="demos per task x condition (default 150)")
+    p.add_argument("--out", default=None, help="output directory (re-running resumes it)")
+    p.add_argument("--workers", type=_positive, default=1, help="worker processes")
+    p.add_argument("--backend", choices=("local", "ray"), default="local")
+    p.add_argument("--ray-address", default=None, help="Ray cluster to join ('auto' or HOST:PORT)")
+    p.add_argument("--image-size", type=_positive, default=IMAGE_SIZE, help=f"pixels (default {IMAGE_SIZE})")
+    p.add_argument("--render-mode", choices=("fast", "pretty"), default="fast")
+    p.add_argument("--max-candidates", type=_positive, default=None,
+                   help="candidate seeds to try per task x condition (default 2 x per-task + 10)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_generate)
+    sub = p.add_subparsers(dest="demos_command", metavar="SUBCOMMAND")
+
+    s = sub.add_parser("verify", help="check every file's layout and replay every demo exactly")
+    s.add_argument("dir")
+    s.add_argument("--no-replay", action="store_true", help="structure checks only (fast)")
+    s.add_argument("--images", action="store_true", help="also re-render every frame and compare it exactly (slow)")
+    s.add_argument("--quiet", action="store_true")
+    s.set_defaults(func=cmd_verify)
+
+    s = sub.add_parser("rerender", help="the same demos rendered under another condition")
+    s.add_argument("dir")
+    s.add_argument("--condition", required=True)
+    s.add_argument("--out", required=True)
+    s.add_argument("--workers", type=_positive, default=1)
+    s.add_argument("--backend", choices=("local", "ray"), default="local")
+    s.add_argument("--image-size", type=_positive, default=None, help="pixels (default: the source's)")
+    s.add_argument("--render-mode", choices=("fast", "pretty"), default="fast")
+    s.add_argument("--quiet", action="store_true")
+    s.set_defaults(func=cmd_rerender)
+
+    s = sub.add_parser("info", help="counts, lengths, sizes and action statistics (writes DIR/stats.json)")
+    s.add_argument("dir")
+    s.set_defaults(func=cmd_info)

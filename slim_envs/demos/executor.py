@@ -1,0 +1,80 @@
+"""Running a worker function over items in this process, in spawned worker processes, or on Ray actors.
+
+The same three backends as the evaluation runner (``slim_envs.evaluation.runner._execute`` and
+``ray_backend.run_on_ray``), but generic over the worker's ``init``/``run`` functions, which must be
+module-level (they are sent to workers by reference). Results are yielded as they finish, in any order;
+callers that need an order (the demo seed rule) impose it themselves.
+"""
+from __future__ import annotations
+
+import concurrent.futures
+import multiprocessing
+import os
+from typing import Callable, Iterable, Iterator
+
+BACKENDS = ("local", "ray")
+
+
+def execute(init: Callable, init_args: tuple, run: Callable, items: Iterable, *, workers: int = 1,
+            backend: str = "local", ray_address: str | None = None) -> Iterator:
+    items = list(items)
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown backend {backend!r}; valid backends: {', '.join(BACKENDS)}")
+    if not items:
+        return
+    if backend == "ray":
+        yield from _on_ray(init, init_args, run, items, workers, ray_address)
+    elif workers <= 1:
+        init(*init_args)
+        for item in items:
+            yield run(item)
+    else:
+        ctx = multiprocessing.get_context("spawn")   # fresh interpreters: no inherited GL or h5py state
+        with concurrent.futures.ProcessPoolExecutor(min(workers, len(items)), mp_context=ctx, initializer=init,
+                                                    initargs=init_args) as pool:
+            futures = [pool.submit(run, item) for item in items]
+            try:
+                for fut in concurrent.futures.as_completed(futures):
+                    yield fut.result()
+            finally:
+                for fut in futures:   # an error or an interrupted caller: do not start the rest
+                    fut.cancel()
+
+
+def _on_ray(init, init_args, run, items, workers, ray_address) -> Iterator:
+    try:
+        import ray
+    except ImportError as exc:
+        raise RuntimeError("--backend ray needs Ray: pip install 'ray==2.60.0'") from exc
+    started_here = not ray.is_initialized()
+    if started_here:
+        env_vars = {"MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+        kwargs = dict(include_dashboard=False, log_to_driver=False, runtime_env={"env_vars": env_vars})
+        if ray_address:
+            ray.init(address=ray_address, **kwargs)
+        else:
+            ray.init(num_cpus=max(1, workers), **kwargs)
+    try:
+        @ray.remote(num_cpus=1)
+        class Worker:
+            def __init__(self):
+                init(*init_args)
+
+            def run(self, item):
+                return run(item)
+
+        actors = [Worker.remote() for _ in range(max(1, min(workers, len(items))))]
+        queue = list(items)
+        pending = {}
+        for actor in actors:
+            if queue:
+                pending[actor.run.remote(queue.pop(0))] = actor
+        while pending:
+            done, _ = ray.wait(list(pending), num_returns=1)
+            actor = pending.pop(done[0])
+            yield ray.get(done[0])
+            if queue:
+                pending[actor.run.remote(queue.pop(0))] = actor
+    finally:
+        if started_here:
+            ray.shutdown()

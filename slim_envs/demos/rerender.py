@@ -1,0 +1,149 @@
+"""`slim-envs demos rerender`: the same demos seen under another condition.
+
+Kinematic re-rendering, not re-simulation: the target condition's environment is reset with the demo's
+candidate seeds (so the condition places its lights, textures and distractors exactly as generation under
+that condition would), then at every step the demo's stored state is carried onto the target model by
+element names (``state_map``) and both views are rendered. Actions, proprio, rewards and the trajectory
+are the source's; ``states`` are in the target model's layout. Bodies only the target has (distractors)
+stay where the condition put them, so the arm or a carried object may pass through one: the steps where
+that happens are counted in the demo's ``interpenetration_steps`` attribute (re-simulating instead would
+change the trajectory and could fail the demo). ``physics_condition`` keeps naming the condition whose
+physics produced the trajectory; ``demos verify`` replays the actions there.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from slim_envs import protocol
+from slim_envs.demos import layout
+from slim_envs.demos.check import demo_files, open_demo_file
+from slim_envs.demos.executor import execute
+from slim_envs.demos.h5write import build_task_file, demo_file_image, staged_source
+from slim_envs.demos.record import DemoArrays
+from slim_envs.demos.staging import StemStore
+from slim_envs.demos.state_map import StateMap
+from slim_envs.demos.views import OverlapCounter, body_names, render_views, seeded_base_state, set_state
+
+COPIED = ("actions", "obs/proprio", "rewards", "dones")
+
+
+@dataclasses.dataclass(frozen=True)
+class RerenderJob:
+    source: str          # path of the source task file
+    demo: str            # demo_<i>
+    out_index: int
+
+
+_WORKER: dict = {}
+
+
+def init(condition: str, image_size: int | None, render_mode: str) -> None:
+    _WORKER.clear()
+    _WORKER.update(condition=condition, image_size=image_size, render_mode=render_mode, envs={}, maps={})
+
+
+def _env(task: str, condition: str, image_size: int | None, render: bool):
+    from slim_envs.env import make
+    key = (task, condition, image_size, render)
+    if key not in _WORKER["envs"]:
+        opts = {"image_size": image_size, "render_mode": _WORKER["render_mode"]} if render else {}
+        _WORKER["envs"][key] = make(task, condition, 0, render=render, demo=True, **opts)
+    return _WORKER["envs"][key]
+
+
+def run(job: RerenderJob) -> tuple[dict, bytes]:
+    with open_demo_file(Path(job.source)) as f:
+        group = f["data"][job.demo]
+        attrs = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in group.attrs.items()}
+        copied = {p: group[p][()] for p in COPIED}
+        states = group["states"][()]
+    task, candidate = str(attrs["task"]), int(attrs["candidate"])
+    condition = _WORKER["condition"]
+    size = int(_WORKER["image_size"] or attrs["image_size"])
+    target = _env(task, condition, size, render=True)
+    source_model = _env(task, str(attrs["condition"]), None, render=False).physics.model.ptr
+    key = (task, str(attrs["condition"]), size)
+    if key not in _WORKER["maps"]:
+        _WORKER["maps"][key] = StateMap(source_model, target.physics.model.ptr)
+    state_map = _WORKER["maps"][key]
+    if state_map.missing:
+        raise ValueError(f"{job.demo}: the {condition} scene lacks the task joints {state_map.missing}")
+    base = seeded_base_state(target, candidate)
+    overlap = OverlapCounter(target, body_names(target.physics.model.ptr) - body_names(source_model))
+    frames = {v: [] for v in layout.VIEWS}
+    mapped, overlapping = [], 0
+    for state in states:
+        new = state_map(state, base)
+        set_state(target, new)
+        for view, image in render_views(target).items():
+            frames[view].append(image)
+        overlapping += overlap.overlapping(target)
+        mapped.append(new)
+    datasets = {**{f"obs/{v}": np.stack(frames[v]) for v in layout.VIEWS}, **copied, "states": np.stack(mapped)}
+    attrs.update(condition=condition, image_size=size, render_mode=_WORKER["render_mode"],
+                 perturbation_seed=np.uint64(protocol.perturbation_seed(task, candidate, condition, demo=True)),
+                 rerendered_from=f"{Path(job.source).name}/{job.demo}", interpenetration_steps=int(overlapping))
+    record = {"task": task, "condition": condition, "candidate": job.out_index, "score": float(attrs["score"]),
+              "error": None, "interpenetration_steps": int(overlapping), "steps": len(states)}
+    return record, demo_file_image(DemoArrays(datasets, attrs), name=f"rerender_{job.out_index}")
+
+
+def rerender(source_dir: str, condition: str, out_dir: str, *, workers: int = 1, backend: str = "local",
+             image_size: int | None = None, render_mode: str = "fast", show_progress: bool = True) -> list[dict]:
+    """Rerender every task file of ``source_dir``; returns one summary per output file."""
+    from slim_envs.conditions import available_conditions
+    protocol.check_name("condition", condition, available_conditions())
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    summaries = []
+    for path in demo_files(Path(source_dir)):
+        with open_demo_file(path) as f:
+            env_args = json.loads(f["data"].attrs["env_args"])
+            demos = layout.sorted_demo_names(f["data"].keys())
+        task = env_args["env_kwargs"]["task"]
+        store = StemStore(out, task, condition)
+        if store.final_path.resolve() == path.resolve():
+            raise ValueError(f"{path} already shows {condition}; choose another --out or condition")
+        summaries.append(_rerender_file(path, demos, env_args, store, condition, workers, backend, image_size,
+                                        render_mode, show_progress))
+    return summaries
+
+
+def _rerender_file(path, demos, env_args, store, condition, workers, backend, image_size, render_mode,
+                   show_progress) -> dict:
+    from tqdm import tqdm
+    store.prepare()
+    done = {j: r for j, r in store.outcomes().items() if store.staged_path(j).exists()}
+    if store.final_path.exists() and _rendered_count(store.final_path) == len(demos):
+        return {"file": store.final_path.name, "demos": len(demos), "interpenetration_steps": None, "skipped": True}
+    jobs = [RerenderJob(str(path), name, i) for i, name in enumerate(demos) if i not in done]
+    bar = tqdm(total=len(demos), initial=len(done), unit="demo", desc=f"rerender {store.stem}",
+               disable=not show_progress, dynamic_ncols=True, file=sys.stderr)
+    for record, image in execute(init, (condition, image_size, render_mode), run, jobs, workers=workers,
+                                 backend=backend):
+        store.commit(record, image)
+        done[int(record["candidate"])] = record
+        bar.update(1)
+    bar.close()
+    sources = [staged_source(store.staged_path(i)) for i in range(len(demos))]
+    f, group = sources[0]()
+    with f:
+        state_size, size = int(group["states"].shape[1]), int(group.attrs["image_size"])
+    args = layout.env_args(store.task, condition, size, render_mode, state_size,
+                           physics_condition=env_args.get("physics_condition", env_args["env_kwargs"]["condition"]),
+                           rerendered_from=path.name)
+    build_task_file(store.final_path, sources, args)
+    store.clear_staged()
+    return {"file": store.final_path.name, "demos": len(demos), "skipped": False,
+            "interpenetration_steps": sum(int(done[i].get("interpenetration_steps", 0)) for i in range(len(demos)))}
+
+
+def _rendered_count(path: Path) -> int:
+    with h5py.File(path, "r") as f:
+        return len(layout.sorted_demo_names(f["data"].keys()))

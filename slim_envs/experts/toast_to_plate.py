@@ -1,0 +1,163 @@
+"""Scripted expert for ``toast_to_plate``: pinch the toast's crust from above, pull it up out of the slot,
+carry it over the plate while turning the wrist so the slice tips over nearly flat, lower it, let go,
+slide the fingers out along the slice and retreat.
+
+Reads ``privileged``: toast_pos, toast_quat (faces normal to body y, crust top at +z), toast_height,
+toast_lowest_z, toaster_pos, toaster_top_z, plate_pos, plate_height.
+"""
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from slim_envs.experts.base import CLOSE, OPEN, Phase, ScriptedExpert, down_quat_with_yaw, quat_axis, wrap_half_turn
+from slim_envs.robot.controller import rotation_error
+
+GRASP_DEPTH = 0.022       # tool centre this far below the toast's top (the fingertips pinch at the site)
+APPROACH_DZ = 0.06        # start the descent this far above the grasp point
+PINCH_OFFSET = -0.013     # the fingers close on a point 1.3 cm along the tool site's -y axis
+CLOSE_MIN_STEPS = 10      # keep squeezing at least this long before pulling
+CLEAR_DZ = 0.03           # pull up until the toast's bottom is this far above the toaster's top
+CARRY_Z = 0.30            # tool centre height while carrying (the hanging slice clears the toaster)
+# Placing: the tool points along the tangent of the circle round the robot's base, TILT below the horizontal,
+# closing axis in the vertical plane, so the slice (held at its crust, beyond the fingertips) hangs nearly
+# flat with its far edge lowest. A horizontal tool cannot get low: the hand's housing hits the table.
+TILT = np.deg2rad(25.0)
+# m, where the slice's centre is let go, from the plate's centre along the tool's direction: sliding the
+# fingers out drags the slice ~2 cm back toward the hand before it settles (measured over trials 0-29).
+PLACE_OFFSET = 0.015
+DROP_GAP = 0.008          # let go with the slice's lowest point this far above the plate rim
+# Letting go: loosen the fingers only partly (closure ~0.75 frees the 1.3 cm slice) so the lower ones do not
+# swing down into the table; open fully once the hand is clear.
+RELEASE_GRIP = 0.5
+RELEASE_CLOSURE = 0.8
+RELEASE_MIN_STEPS = 5
+WITHDRAW = 0.08           # after letting go, pull the hand back this far horizontally ...
+RETREAT_DZ = 0.08         # ... then rise this much
+PULL_SPEED = 0.3          # fraction of the maximum step while pulling out (a jerk shakes the slice loose)
+CARRY_SPEED = 0.5
+LOWER_SPEED = 0.4
+GRASP_JITTER = (0.008, 0.003)   # m, seeded noise on the grasp point: along the slice's width, depth
+DROP_JITTER = 0.006       # m, seeded noise on where the slice is let go over the plate
+
+
+def _quat_from_axes(x: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """Unit quaternion (w, x, y, z) of the right-handed frame with these (orthonormal) x and z axes."""
+    mat = np.column_stack([x, np.cross(z, x), z])
+    quat = np.empty(4)
+    mujoco.mju_mat2Quat(quat, mat.reshape(-1))
+    return quat
+
+
+class ToastToPlateExpert(ScriptedExpert):
+    task_id = "toast_to_plate"
+
+    def plan(self, obs: dict) -> list[Phase]:
+        _, tcp_quat = self.tcp(obs)
+        tcp_yaw = np.arctan2(*quat_axis(tcp_quat, 0)[1::-1])
+        grasp_jitter = self.jitter(1.0, 2) * np.asarray(GRASP_JITTER)
+        drop_jitter = self.jitter(DROP_JITTER) * np.array([1, 1, 0])
+        priv0 = obs["privileged"]
+        plate_xy = np.asarray(priv0["plate_pos"], float)[:2]
+        toaster_xy = np.asarray(priv0["toaster_pos"], float)[:2]
+
+        def hold(o, key, fn):
+            """Freeze a target the first time it is asked for (so a moving object cannot drag it)."""
+            if key not in self.memory:
+                self.memory[key] = fn(o)
+            return self.memory[key]
+
+        def grasp_pose(o):
+            def pose(oo):
+                p = oo["privileged"]
+                axes = [quat_axis(p["toast_quat"], i) for i in range(3)]
+                want = np.arctan2(axes[1][1], axes[1][0])          # close across the slice's thickness
+                quat = down_quat_with_yaw(tcp_yaw + wrap_half_turn(want - tcp_yaw))
+                top = np.asarray(p["toast_pos"], float) + 0.5 * float(p["toast_height"][0]) * axes[2]
+                point = top + grasp_jitter[0] * axes[0] - (GRASP_DEPTH + grasp_jitter[1]) * axes[2]
+                return point - PINCH_OFFSET * quat_axis(quat, 1), quat
+            return hold(o, "grasp", pose)
+
+        def above(fn, dz):
+            def target(o):
+                point, quat = fn(o)
+                return point + np.array([0.0, 0.0, dz]), quat
+            return target
+
+        def pull_pose(o):
+            point, quat = grasp_pose(o)
+            return np.array([point[0], point[1], CARRY_Z]), quat
+
+        def toast_out(o, e):
+            p = o["privileged"]
+            return float(p["toast_lowest_z"][0]) > float(p["toaster_top_z"][0]) + CLEAR_DZ
+
+        def place_quat(o):
+            # Along the tangent of the circle round the robot's base (pointing outward folds the elbow onto its
+            # limit, inward reaches past the plate), toward the toaster's side so the wrist, behind the hand,
+            # stays clear of the toaster; thumb up or down, whichever is the smaller turn of the wrist.
+            def choose(oo):
+                radial = np.append(plate_xy / np.linalg.norm(plate_xy), 0.0)
+                tangent = np.array([-radial[1], radial[0], 0.0])
+                if np.dot(tangent[:2], toaster_xy - plate_xy) < 0:
+                    tangent = -tangent
+                down = np.array([0.0, 0.0, -1.0])
+                z = np.cos(TILT) * tangent + np.sin(TILT) * down
+                x_up = np.sin(TILT) * tangent - np.cos(TILT) * down
+                quat_now = self.tcp(oo)[1]
+                options = [_quat_from_axes(sign * x_up, z) for sign in (1.0, -1.0)]
+                return min(options, key=lambda q: np.linalg.norm(rotation_error(q, quat_now)))
+            return hold(o, "place_quat", choose)
+
+        def tcp_from_toast(o):
+            return self.tcp(o)[0] - np.asarray(o["privileged"]["toast_pos"], float)
+
+        def toast_goal(o, quat):
+            return (np.asarray(o["privileged"]["plate_pos"], float) + drop_jitter
+                    + PLACE_OFFSET * quat_axis(quat, 2) * np.array([1, 1, 0]))
+
+        def carry_pose(o):
+            # The slice's offset from the tool centre changes while the wrist turns: measured live.
+            quat = place_quat(o)
+            point = toast_goal(o, quat) + tcp_from_toast(o)
+            return np.array([point[0], point[1], CARRY_Z]), quat
+
+        def drop_pose(o):
+            def pose(oo):
+                p = oo["privileged"]
+                quat = place_quat(oo)
+                point = toast_goal(oo, quat) + tcp_from_toast(oo)
+                rim = float(p["plate_pos"][2]) + float(p["plate_height"][0])
+                z = self.tcp(oo)[0][2] - (float(p["toast_lowest_z"][0]) - rim - DROP_GAP)
+                return np.array([point[0], point[1], z]), quat
+            return hold(o, "drop", pose)
+
+        released = lambda o: hold(o, "release", self.tcp)
+
+        def withdrawn(o):
+            # Slide the loosened fingers out from under the slice's edge, horizontally back along the tool's
+            # direction, before rising: lifting (straight up or along the tilted tool axis) would hook the
+            # lower fingers under the slice and flip it off the plate.
+            point, quat = released(o)
+            back = quat_axis(quat, 2) * np.array([1.0, 1.0, 0.0])
+            return point - WITHDRAW * back / np.linalg.norm(back), quat
+
+        return [
+            Phase("approach", above(grasp_pose, APPROACH_DZ), OPEN,
+                  lambda o, e: e.at_target(o, e.phases[0], 0.012), max_steps=120),
+            Phase("descend", grasp_pose, OPEN, lambda o, e: e.at_target(o, e.phases[1]), max_steps=60, speed=0.5),
+            Phase("close", grasp_pose, CLOSE, lambda o, e: e.gripper_settled(o, min_steps=CLOSE_MIN_STEPS),
+                  max_steps=40),
+            Phase("pull", pull_pose, CLOSE, toast_out, max_steps=100, speed=PULL_SPEED),
+            Phase("carry", carry_pose, CLOSE, lambda o, e: e.at_target(o, e.phases[4], 0.012),
+                  max_steps=150, speed=CARRY_SPEED),
+            Phase("lower", drop_pose, CLOSE, lambda o, e: e.at_target(o, e.phases[5], 0.008), max_steps=60,
+                  speed=LOWER_SPEED),
+            Phase("release", released, RELEASE_GRIP,
+                  lambda o, e: e.gripper_closure(o) < RELEASE_CLOSURE and e.phase_steps >= RELEASE_MIN_STEPS,
+                  max_steps=20),
+            Phase("withdraw", withdrawn, RELEASE_GRIP, lambda o, e: e.at_target(o, e.phases[7], 0.015),
+                  max_steps=40, speed=0.5),
+            Phase("retreat", above(withdrawn, RETREAT_DZ), OPEN, lambda o, e: e.at_target(o, e.phases[8], 0.02),
+                  max_steps=40),
+        ]

@@ -1,0 +1,74 @@
+"""The board as data: ranked entries (whole protocol, current assets) and entries shown apart (partial
+grids, off-protocol observations or other assets), each with its statistics. Every output format is
+built from this, so show, render and JSON agree."""
+from __future__ import annotations
+
+import dataclasses
+
+from slim_envs import protocol
+from slim_envs.leaderboard.stats import Summary, summarize
+from slim_envs.leaderboard.storage import Entry
+
+PRIVILEGED_MARK = "P"
+
+
+@dataclasses.dataclass(frozen=True)
+class Row:
+    rank: int | None      # None for entries shown apart
+    entry: Entry
+    summary: Summary
+
+    def replay(self) -> str:
+        """What verify said: replayed exactly, FAILED, not yet verified, or no action logs."""
+        if not self.entry.has_action_logs:
+            return "no logs"
+        return {True: "verified", False: "FAILED", None: "not run"}[self.entry.verified]
+
+    def as_dict(self) -> dict:
+        e, s = self.entry, self.summary
+        return {
+            "rank": self.rank, "id": e.id, "name": e.name, "notes": e.notes, "policy": e.policy_spec,
+            "uses_privileged": e.uses_privileged, "overall": s.overall, "overall_ci95": list(s.overall_ci),
+            "by_condition": s.by_condition, "by_condition_ci95": {c: list(v) for c, v in s.by_condition_ci.items()},
+            "by_task": s.by_task, "grid": s.grid, "episodes": len(e.scores), "errored_episodes": e.errored,
+            "model_size_m": e.model_size_m, "latency_ms": e.latency_ms, "partial": e.partial,
+            "assets_match": e.assets_match, "shown_apart_because": e.deviations, "replay": self.replay(),
+            "submitted_at": e.submitted_at, "package_sha256": e.package_sha256, "assets_sha256": e.assets_sha256,
+            "mujoco_version": e.mujoco_version,
+        }
+
+
+@dataclasses.dataclass(frozen=True)
+class Board:
+    ranked: list[Row]
+    apart: list[Row]
+
+    @property
+    def conditions(self) -> tuple[str, ...]:
+        return tuple(protocol.CONDITIONS)
+
+    @property
+    def tasks(self) -> tuple[str, ...]:
+        return tuple(protocol.TASKS)
+
+    def as_dict(self) -> dict:
+        return {"protocol_version": protocol.PROTOCOL_VERSION, "ranked": [r.as_dict() for r in self.ranked],
+                "shown_apart": [r.as_dict() for r in self.apart]}
+
+
+def _order(rows: list[Row]) -> list[Row]:
+    """Best overall progress first; a tie goes to the higher lower bound, then the earlier entry."""
+    return sorted(rows, key=lambda r: (-r.summary.overall, -r.summary.overall_ci[0], r.entry.id))
+
+
+def build_board(entries: list[Entry]) -> Board:
+    rows = [Row(None, e, summarize(e.scores, e.grid)) for e in entries]
+    ranked = _order([r for r in rows if r.entry.ranked])
+    apart = _order([r for r in rows if not r.entry.ranked])
+    numbered, rank = [], 0
+    for i, row in enumerate(ranked):
+        # Competition ranking: equal progress shares a rank (1, 2, 2, 4).
+        if i == 0 or row.summary.overall != ranked[i - 1].summary.overall:
+            rank = i + 1
+        numbered.append(dataclasses.replace(row, rank=rank))
+    return Board(ranked=numbered, apart=apart)

@@ -1,0 +1,137 @@
+"""``slim-envs leaderboard {submit,show,compare,verify,render}``.
+
+Imports of the database and plotting stack happen inside the commands, so building the ``slim-envs``
+parser stays cheap and works even where the leaderboard's dependencies are missing.
+"""
+from __future__ import annotations
+
+import argparse
+import functools
+
+DB_HELP = ("SQLAlchemy database URL, e.g. sqlite:///board.sqlite or postgresql+psycopg://user@host/db "
+           "(default: $SLIM_LEADERBOARD_DB, else leaderboard/leaderboard.sqlite at the repository top)")
+
+
+def _database_errors(fn):
+    """Report a database that cannot be reached or read as a one-line error, not a traceback."""
+    @functools.wraps(fn)
+    def wrapper(args):
+        from sqlalchemy.exc import SQLAlchemyError
+        try:
+            return fn(args)
+        except SQLAlchemyError as exc:
+            raise RuntimeError(f"database error ({args.db or 'default database'}): "
+                               f"{type(exc).__name__}: {getattr(exc, 'orig', None) or exc}") from exc
+    return wrapper
+
+
+def _database(args):
+    from slim_envs.leaderboard.db import database
+    return database(args.db)
+
+
+def _non_negative(text: str) -> float:
+    value = float(text)
+    if not value >= 0:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text}")
+    return value
+
+
+@_database_errors
+def cmd_submit(args) -> int:
+    from slim_envs.leaderboard.stats import summarize
+    from slim_envs.leaderboard.storage import insert_submission
+    from slim_envs.leaderboard.validate import load_results, validate_results
+    results, results_dir = load_results(args.results)
+    sub = validate_results(results, results_dir, allow_partial=args.allow_partial)
+    policy = results["policy"]
+    name = args.name or str(policy.get("name") or policy.get("spec") or "unnamed")
+    with _database(args) as engine:
+        entry_id = insert_submission(engine, sub, name=name, notes=args.notes or "",
+                                     model_size_m=args.model_size_m, latency_ms=args.latency_ms)
+    s = summarize({(r["task"], r["condition"], r["trial"]): r["score"] for r in sub.episodes}, sub.grid)
+    print(f"stored entry {entry_id} {name!r}: overall progress {s.overall:.1f} "
+          f"[95% CI {s.overall_ci[0]:.1f}, {s.overall_ci[1]:.1f}] over {len(sub.episodes)} episodes"
+          + (" (privileged observations)" if sub.uses_privileged else "")
+          + (", with action logs (run `verify` to replay them)" if sub.action_logs else ", without action logs"))
+    if sub.deviations:
+        print("shown apart from the ranked board: " + "; ".join(sub.deviations))
+    return 0
+
+
+@_database_errors
+def cmd_show(args) -> int:
+    from slim_envs.leaderboard import tables
+    from slim_envs.leaderboard.board import build_board
+    from slim_envs.leaderboard.storage import list_entries
+    with _database(args) as engine:
+        board = build_board(list_entries(engine))
+    fmt = {"table": tables.format_text, "md": tables.format_markdown, "json": tables.format_json}[args.format]
+    print(fmt(board))
+    return 0
+
+
+@_database_errors
+def cmd_compare(args) -> int:
+    from slim_envs.leaderboard.compare import report
+    with _database(args) as engine:
+        _, text = report(engine, args.a, args.b)
+    print(text)
+    return 0
+
+
+@_database_errors
+def cmd_verify(args) -> int:
+    from slim_envs.leaderboard.verify import verify_entry
+    with _database(args) as engine:
+        report = verify_entry(engine, args.id, show_progress=not args.quiet)
+    print(report.text())
+    return 0 if report.ok else 1
+
+
+@_database_errors
+def cmd_render(args) -> int:
+    from slim_envs.leaderboard.board import build_board
+    from slim_envs.leaderboard.render import render
+    from slim_envs.leaderboard.storage import list_entries
+    with _database(args) as engine:
+        board = build_board(list_entries(engine))
+    paths = render(board, args.out)
+    print("wrote " + ", ".join(str(p) for p in paths.values()))
+    return 0
+
+
+def add_leaderboard_parser(subparsers) -> None:
+    lb = subparsers.add_parser("leaderboard", help="the local leaderboard: submit, show, compare, verify, render")
+    sub = lb.add_subparsers(dest="leaderboard_command", required=True, metavar="SUBCOMMAND")
+
+    s = sub.add_parser("submit", help="validate a results.json against the protocol and store it")
+    s.add_argument("results", help="OUT/results.json of `slim-envs eval` (or the OUT directory)")
+    s.add_argument("--name", help="entry name (default: the policy's name)")
+    s.add_argument("--notes", default="", help="free text shown with the entry")
+    s.add_argument("--model-size-m", type=_non_negative, help="model size, millions of parameters")
+    s.add_argument("--latency-ms", type=_non_negative, help="policy latency per call, milliseconds")
+    s.add_argument("--allow-partial", action="store_true",
+                   help="accept a sub-grid of the protocol (or off-protocol images); shown apart, not ranked")
+    s.set_defaults(func=cmd_submit)
+
+    s = sub.add_parser("show", help="entries ranked by overall progress, with 95%% bootstrap intervals")
+    s.add_argument("--format", choices=("table", "md", "json"), default="table")
+    s.set_defaults(func=cmd_show)
+
+    s = sub.add_parser("compare", help="paired comparison of two entries on their shared trials")
+    s.add_argument("a", help="entry id or unique name")
+    s.add_argument("b", help="entry id or unique name")
+    s.set_defaults(func=cmd_compare)
+
+    s = sub.add_parser("verify", help="replay an entry's action logs and report mismatching episodes")
+    s.add_argument("id", help="entry id or unique name")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
+    s.set_defaults(func=cmd_verify)
+
+    s = sub.add_parser("render", help="write the static board: index.html, leaderboard.md, leaderboard.png")
+    s.add_argument("--out", default=None, help="output folder (default: leaderboard/ at the repository top)")
+    s.set_defaults(func=cmd_render)
+
+    for p in sub.choices.values():
+        p.add_argument("--db", default=None, help=DB_HELP)

@@ -1,0 +1,95 @@
+"""The static board: index.html (tables and the chart), leaderboard.md and leaderboard.png in one folder.
+
+Every piece of submitted text (names, notes, policy specs, reasons) goes through ``html.escape``; the page
+has no script and no external resource, so it opens from disk anywhere.
+"""
+from __future__ import annotations
+
+import datetime as dt
+import html
+from pathlib import Path
+
+from slim_envs import protocol
+from slim_envs.leaderboard.board import Board
+from slim_envs.leaderboard.chart import write_chart
+from slim_envs.leaderboard.tables import LEGEND, columns, format_markdown
+
+HTML_NAME, MD_NAME, PNG_NAME = "index.html", "leaderboard.md", "leaderboard.png"
+DEFAULT_DIR = Path(__file__).resolve().parents[2] / "leaderboard"
+
+_CSS = """
+body { font-family: system-ui, sans-serif; margin: 2em; color: #222; }
+table { border-collapse: collapse; margin: 0.5em 0 1.5em; font-size: 14px; }
+th, td { border: 1px solid #ccc; padding: 4px 8px; text-align: right; }
+th { background: #f0f0f0; }
+td.name, td.text, th.name { text-align: left; }
+tr.privileged { background: #fff4e5; }
+img.chart { max-width: 100%; border: 1px solid #ddd; }
+p.legend { font-size: 13px; color: #555; max-width: 60em; }
+"""
+
+
+def _cell(header: str, text: str) -> str:
+    cls = ' class="name"' if header == "name" else (' class="text"' if header == "shown apart because" else "")
+    return f"<td{cls}>{html.escape(text)}</td>"
+
+
+def _table(board: Board, rows, apart: bool, table_id: str) -> str:
+    cols = columns(board, apart)
+    head = "".join(('<th class="name">' if h == "name" else "<th>") + f"{html.escape(h)}</th>" for h, _ in cols)
+    body = []
+    for r in rows:
+        cls = ' class="privileged"' if r.entry.uses_privileged else ""
+        body.append(f"<tr{cls}>" + "".join(_cell(h, fn(r)) for h, fn in cols) + "</tr>")
+    return f'<table id="{table_id}"><thead><tr>{head}</tr></thead><tbody>{"".join(body)}</tbody></table>'
+
+
+def _task_table(board: Board) -> str:
+    rows = board.ranked + board.apart
+    head = '<th>id</th><th class="name">name</th>' + "".join(f"<th>{html.escape(t)}</th>" for t in board.tasks)
+    body = []
+    for r in rows:
+        cells = "".join(f"<td>{r.summary.by_task[t]:.1f}</td>" if t in r.summary.by_task else "<td>-</td>"
+                        for t in board.tasks)
+        body.append(f'<tr><td>{r.entry.id}</td><td class="name">{html.escape(r.entry.name)}</td>{cells}</tr>')
+    return f'<table id="by-task"><thead><tr>{head}</tr></thead><tbody>{"".join(body)}</tbody></table>'
+
+
+def _notes(board: Board) -> str:
+    items = [f"<li>#{r.entry.id} {html.escape(r.entry.name)}: {html.escape(r.entry.notes)}</li>"
+             for r in board.ranked + board.apart if r.entry.notes]
+    return f"<h2>Notes</h2><ul>{''.join(items)}</ul>" if items else ""
+
+
+def html_page(board: Board, chart_name: str = PNG_NAME) -> str:
+    when = dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    ranked = _table(board, board.ranked, False, "ranked") if board.ranked else "<p>No ranked entries yet.</p>"
+    apart = ("<h2>Shown apart (not ranked)</h2>" + _table(board, board.apart, True, "apart")) if board.apart else ""
+    legend = html.escape(LEGEND) + " Rows tinted orange used privileged observations."
+    return f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>slim-bench leaderboard</title>
+<style>{_CSS}</style></head>
+<body>
+<h1>slim-bench leaderboard</h1>
+<p>Protocol v{protocol.PROTOCOL_VERSION}: {len(protocol.TASKS)} tasks x {len(protocol.CONDITIONS)} conditions x
+{protocol.TRIALS_PER_CELL} trials. Rendered {when}.</p>
+<img class="chart" src="{html.escape(chart_name)}" alt="grouped bar chart of progress per condition">
+<h2>Ranked (whole protocol, current assets)</h2>
+{ranked}
+{apart}
+<h2>Progress by task</h2>
+{_task_table(board)}
+{_notes(board)}
+<p class="legend">{legend}</p>
+</body></html>
+"""
+
+
+def render(board: Board, out_dir: Path | None = None) -> dict[str, Path]:
+    out = Path(out_dir) if out_dir is not None else DEFAULT_DIR
+    out.mkdir(parents=True, exist_ok=True)
+    paths = {"html": out / HTML_NAME, "markdown": out / MD_NAME, "chart": out / PNG_NAME}
+    write_chart(board, paths["chart"])
+    paths["markdown"].write_text(format_markdown(board))
+    paths["html"].write_text(html_page(board))
+    return paths

@@ -1,0 +1,196 @@
+"""Reading and writing board entries. A submission is stored in one transaction (entry, every episode,
+every action log) or not at all."""
+from __future__ import annotations
+
+import dataclasses
+import datetime as dt
+import json
+
+import sqlalchemy as sa
+from sqlalchemy.exc import IntegrityError
+
+from slim_envs.leaderboard import action_logs as logs_io
+from slim_envs.leaderboard.db import with_retry
+from slim_envs.leaderboard.grid import Grid
+from slim_envs.leaderboard.schema import action_logs, episodes, submissions, verifications
+from slim_envs.leaderboard.validate import Submission
+
+
+class DuplicateSubmission(ValueError):
+    pass
+
+
+@dataclasses.dataclass
+class Entry:
+    """A stored submission with its episode scores (what the board, compare and render need)."""
+    id: int
+    name: str
+    notes: str
+    policy_spec: str
+    uses_privileged: bool
+    partial: bool
+    assets_match: bool
+    deviations: list[str]
+    grid: Grid
+    model_size_m: float | None
+    latency_ms: float | None
+    submitted_at: str
+    has_action_logs: bool
+    package_sha256: str
+    assets_sha256: str
+    mujoco_version: str
+    scores: dict            # {(task, condition, trial): score}
+    errored: int
+    verified: bool | None   # the latest verify: True (replayed exactly), False (mismatch), None (never)
+
+    @property
+    def ranked(self) -> bool:
+        """On the ranked board: the whole protocol, on the current assets."""
+        return not self.partial and self.assets_match
+
+
+def _now() -> str:
+    return dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")
+
+
+def _submission_row(sub: Submission, name, notes, model_size_m, latency_ms) -> dict:
+    proto, policy = sub.results["protocol"], sub.results["policy"]
+    return dict(
+        name=name, notes=notes or "", policy_spec=str(policy.get("spec", "")),
+        policy_json=json.dumps(policy, sort_keys=True), uses_privileged=sub.uses_privileged,
+        protocol_version=proto["version"], grid_tasks=json.dumps(list(sub.grid.tasks)),
+        grid_conditions=json.dumps(list(sub.grid.conditions)), grid_trials=sub.grid.trials,
+        partial=sub.partial, assets_match=sub.assets_match, deviations=json.dumps(sub.deviations),
+        assets_sha256=proto["assets_sha256"], package_sha256=proto["package"]["source_sha256"],
+        package_version=proto["package"].get("version"), mujoco_version=str(proto["versions"]["mujoco"]),
+        model_size_m=model_size_m, latency_ms=latency_ms, content_sha256=sub.content_sha256,
+        results_json=json.dumps(sub.results, sort_keys=True), submitted_at=_now(),
+        has_action_logs=sub.action_logs is not None)
+
+
+def _episode_row(entry_id: int, rec: dict) -> dict:
+    return dict(submission_id=entry_id, task=rec["task"], condition=rec["condition"], trial=rec["trial"],
+                seed=str(rec["seed"]), perturbation_seed=str(rec["perturbation_seed"]),
+                policy_seed=str(rec["policy_seed"]), score=float(rec["score"]),
+                milestones_json=json.dumps(rec["milestones"], sort_keys=True), steps=rec["steps"],
+                error=rec["error"], layout_digest=rec["layout_digest"],
+                final_state_digest=rec["final_state_digest"], wall_time_s=rec.get("wall_time_s"))
+
+
+def _duplicate_of(conn, content_sha256: str):
+    return conn.execute(sa.select(submissions.c.id, submissions.c.name)
+                        .where(submissions.c.content_sha256 == content_sha256)).first()
+
+
+def _duplicate_error(row) -> DuplicateSubmission:
+    return DuplicateSubmission(f"an identical submission is already on the board as entry {row.id} "
+                               f"({row.name!r}); nothing stored")
+
+
+def insert_submission(engine, sub: Submission, *, name: str, notes: str = "", model_size_m: float | None = None,
+                      latency_ms: float | None = None) -> int:
+    """Store a validated submission; returns its entry id. Raises DuplicateSubmission for known content."""
+    def transaction() -> int:
+        with engine.begin() as conn:
+            dup = _duplicate_of(conn, sub.content_sha256)
+            if dup is not None:
+                raise _duplicate_error(dup)
+            entry_id = conn.execute(submissions.insert().values(
+                **_submission_row(sub, name, notes, model_size_m, latency_ms))).inserted_primary_key[0]
+            conn.execute(episodes.insert(), [_episode_row(entry_id, r) for r in sub.episodes])
+            if sub.action_logs is not None:
+                conn.execute(action_logs.insert(), [
+                    dict(submission_id=entry_id, task=t, condition=c, trial=i, actions_npy=blob,
+                         sha256=logs_io.sha256(blob)) for (t, c, i), blob in sub.action_logs.items()])
+            return int(entry_id)
+    try:
+        return with_retry(transaction)
+    except IntegrityError:
+        # Another process stored the same content between our check and our insert (PostgreSQL).
+        with engine.connect() as conn:
+            dup = _duplicate_of(conn, sub.content_sha256)
+        if dup is None:
+            raise
+        raise _duplicate_error(dup) from None
+
+
+def _entry(row, scores: dict, errored: int, verified) -> Entry:
+    return Entry(id=row.id, name=row.name, notes=row.notes, policy_spec=row.policy_spec,
+                 uses_privileged=bool(row.uses_privileged), partial=bool(row.partial),
+                 assets_match=bool(row.assets_match), deviations=json.loads(row.deviations),
+                 grid=Grid(tuple(json.loads(row.grid_tasks)), tuple(json.loads(row.grid_conditions)),
+                           row.grid_trials),
+                 model_size_m=row.model_size_m, latency_ms=row.latency_ms, submitted_at=row.submitted_at,
+                 has_action_logs=bool(row.has_action_logs), package_sha256=row.package_sha256,
+                 assets_sha256=row.assets_sha256, mujoco_version=row.mujoco_version, scores=scores,
+                 errored=errored, verified=verified)
+
+
+def list_entries(engine, ids=None) -> list[Entry]:
+    """Every entry (or those of ``ids``) in id order, with scores and the latest verify outcome."""
+    cols = [c for c in submissions.c if c.name != "results_json"]
+    query = sa.select(*cols).order_by(submissions.c.id)
+    ep_query = sa.select(episodes.c.submission_id, episodes.c.task, episodes.c.condition, episodes.c.trial,
+                         episodes.c.score, episodes.c.error)
+    ver_query = sa.select(verifications.c.submission_id, verifications.c.ok).order_by(verifications.c.id)
+    if ids is not None:
+        query = query.where(submissions.c.id.in_(ids))
+        ep_query = ep_query.where(episodes.c.submission_id.in_(ids))
+        ver_query = ver_query.where(verifications.c.submission_id.in_(ids))
+    with engine.connect() as conn:
+        rows = conn.execute(query).all()
+        eps = conn.execute(ep_query).all()
+        verified = {r.submission_id: bool(r.ok) for r in conn.execute(ver_query)}   # the last one wins
+    scores: dict[int, dict] = {r.id: {} for r in rows}
+    errored = {r.id: 0 for r in rows}
+    for e in eps:
+        scores[e.submission_id][(e.task, e.condition, e.trial)] = e.score
+        errored[e.submission_id] += e.error is not None
+    return [_entry(r, scores[r.id], errored[r.id], verified.get(r.id)) for r in rows]
+
+
+def get_entry(engine, ident) -> Entry:
+    """An entry by id (digits) or by name (which must then be unique)."""
+    text = str(ident).strip()
+    with engine.connect() as conn:
+        if text.isdigit():
+            ids = [int(text)]
+        else:
+            ids = [r.id for r in conn.execute(sa.select(submissions.c.id).where(submissions.c.name == text))]
+    found = list_entries(engine, ids) if ids else []
+    if not found:
+        raise ValueError(f"no leaderboard entry {text!r}; `slim-envs leaderboard show` lists the entries")
+    if len(found) > 1:
+        raise ValueError(f"several entries are named {text!r} (ids {', '.join(str(e.id) for e in found)}); "
+                         "give an id")
+    return found[0]
+
+
+def episode_records(engine, entry_id: int) -> list[dict]:
+    """The stored episodes of an entry, with their action logs (None where there are none)."""
+    with engine.connect() as conn:
+        eps = conn.execute(sa.select(episodes).where(episodes.c.submission_id == entry_id)
+                           .order_by(episodes.c.task, episodes.c.condition, episodes.c.trial)).mappings().all()
+        blobs = {(r.task, r.condition, r.trial): (r.actions_npy, r.sha256) for r in conn.execute(
+            sa.select(action_logs).where(action_logs.c.submission_id == entry_id))}
+    out = []
+    for e in eps:
+        rec = dict(e)
+        rec["milestones"] = json.loads(rec.pop("milestones_json"))
+        blob = blobs.get((e["task"], e["condition"], e["trial"]))
+        if blob is not None and logs_io.sha256(blob[0]) != blob[1]:
+            raise RuntimeError(f"the stored action log of {e['task']}/{e['condition']}/{e['trial']} does not "
+                               "match its sha256: the database is damaged")
+        rec["actions"] = logs_io.from_bytes(blob[0]) if blob is not None else None
+        out.append(rec)
+    return out
+
+
+def record_verification(engine, entry_id: int, *, ok: bool, checked: int, mismatches: int, package_sha256: str,
+                        report: list) -> None:
+    def transaction():
+        with engine.begin() as conn:
+            conn.execute(verifications.insert().values(
+                submission_id=entry_id, verified_at=_now(), ok=ok, episodes_checked=checked,
+                mismatches=mismatches, package_sha256=package_sha256, report_json=json.dumps(report)))
+    with_retry(transaction)

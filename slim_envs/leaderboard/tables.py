@@ -1,0 +1,91 @@
+"""The board as a plain-text table, a Markdown table or JSON (``show --format``; render's Markdown)."""
+from __future__ import annotations
+
+import html
+import json
+import re
+
+from slim_envs.leaderboard.board import PRIVILEGED_MARK, Board, Row
+
+DASH = "-"
+LEGEND = (f"{PRIVILEGED_MARK}: the policy used privileged observations (object poses), which learned policies "
+          "must not. Progress = 100 x mean trial score; [lo, hi] is a 95% bootstrap interval resampling trials "
+          "(all conditions of a trial together). replay: whether `slim-envs leaderboard verify` reproduced "
+          "every episode from its action log.")
+
+
+def _num(x, fmt: str = ".1f") -> str:
+    return DASH if x is None else format(x, fmt)
+
+
+def columns(board: Board, apart: bool) -> list[tuple[str, callable]]:
+    """(header, row -> cell text) for one section of the board; user text is returned raw here and
+    escaped by each output format."""
+    cols = [("rank", lambda r: DASH if r.rank is None else str(r.rank)),
+            ("id", lambda r: str(r.entry.id)),
+            ("name", lambda r: r.entry.name),
+            (PRIVILEGED_MARK, lambda r: PRIVILEGED_MARK if r.entry.uses_privileged else ""),
+            ("overall [95% CI]", lambda r: f"{r.summary.overall:.1f} [{r.summary.overall_ci[0]:.1f}, "
+                                           f"{r.summary.overall_ci[1]:.1f}]")]
+    for cond in board.conditions:
+        cols.append((cond, lambda r, c=cond: _num(r.summary.by_condition.get(c))))
+    cols += [("size (M)", lambda r: _num(r.entry.model_size_m, "g")),
+             ("latency (ms)", lambda r: _num(r.entry.latency_ms, "g")),
+             ("episodes", lambda r: f"{len(r.entry.scores)}" + (f" ({r.entry.errored} err)" if r.entry.errored else "")),
+             ("replay", Row.replay)]
+    if apart:
+        cols.append(("shown apart because", lambda r: "; ".join(r.entry.deviations)))
+    return cols
+
+
+def _text_section(board: Board, rows: list[Row], apart: bool) -> list[str]:
+    cols = columns(board, apart)
+    cells = [[h for h, _ in cols]] + [[fn(r) for _, fn in cols] for r in rows]
+    widths = [max(len(line[i]) for line in cells) for i in range(len(cols))]
+    out = ["  ".join(cell.ljust(w) for cell, w in zip(line, widths)).rstrip() for line in cells]
+    out.insert(1, "  ".join("-" * w for w in widths))
+    return out
+
+
+def format_text(board: Board) -> str:
+    if not board.ranked and not board.apart:
+        return "the leaderboard is empty; add an entry with `slim-envs leaderboard submit OUT/results.json`"
+    out = ["Ranked (whole protocol, current assets):"]
+    out += _text_section(board, board.ranked, False) if board.ranked else ["  (none yet)"]
+    if board.apart:
+        out += ["", "Shown apart (partial grid, off-protocol observations or other assets; not ranked):"]
+        out += _text_section(board, board.apart, True)
+    out += ["", LEGEND]
+    return "\n".join(out)
+
+
+def md_escape(text: str) -> str:
+    """User text safe inside a Markdown table cell: HTML escaped, pipes and emphasis characters quoted."""
+    text = html.escape(" ".join(str(text).split()))
+    return re.sub(r"([\\|*_`\[\]])", r"\\\1", text)
+
+
+def _md_section(board: Board, rows: list[Row], apart: bool) -> list[str]:
+    cols = columns(board, apart)
+    out = ["| " + " | ".join(h for h, _ in cols) + " |",
+           "|" + "|".join("---" if h in ("name", "shown apart because") else "---:" for h, _ in cols) + "|"]
+    for r in rows:
+        out.append("| " + " | ".join(md_escape(fn(r)) for _, fn in cols) + " |")
+    return out
+
+
+def format_markdown(board: Board) -> str:
+    out = ["## slim-bench leaderboard", "", "### Ranked (whole protocol, current assets)", ""]
+    out += _md_section(board, board.ranked, False) if board.ranked else ["No ranked entries yet."]
+    if board.apart:
+        out += ["", "### Shown apart (not ranked)", ""] + _md_section(board, board.apart, True)
+    notes = [r for r in board.ranked + board.apart if r.entry.notes]
+    if notes:
+        out += ["", "Notes:", ""] + [f"- {r.entry.id} {md_escape(r.entry.name)}: {md_escape(r.entry.notes)}"
+                                     for r in notes]
+    out += ["", LEGEND]   # our own text: its backticks are meant as code
+    return "\n".join(out) + "\n"
+
+
+def format_json(board: Board) -> str:
+    return json.dumps(board.as_dict(), indent=1)

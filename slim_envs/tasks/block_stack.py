@@ -1,0 +1,130 @@
+"""Stack the three blocks in the instructed order: blue at the bottom, red on it, green on top.
+
+Task:
+    Three 4.5 cm cubes (red, green, blue; 60 g each) stand on the table apart. The robot must put the red
+    block on the blue one, then the green block on the red one, and let go of the stack.
+
+    The order is fixed (and stated in the instruction) rather than "any block on any other": one goal per
+    instruction keeps the demonstrations unimodal (the expert never picks an arbitrary order that a
+    learned policy would have to guess) and makes the task test colour grounding. The milestones check
+    exactly this order: a green block on the blue one scores nothing.
+
+Randomizations (from the trial's layout seed):
+    - the three block positions uniform in a 0.36 x 0.20 m region in front of the robot, pairwise at
+      least MIN_SEPARATION apart (rejection sampling), so a hand can reach any block without hitting
+      another;
+    - each block's yaw uniform in [0, 2 pi) (the cube is symmetric under a quarter turn, so this covers
+      every distinct pose); blocks stand on a face.
+
+Success (milestones, latched over the episode; "A rests on B" is defined below):
+    - 0.5 ``red_on_blue``: the red block rests on the blue block, neither touches the hand, for
+      REST_STEPS consecutive control steps;
+    - 1.0 ``stack_complete``: the green block rests on the red block, the red block on the blue block,
+      the blue block stands on the table, and no block touches the hand (released), for REST_STEPS
+      consecutive control steps.
+
+    A rests on B when all of these hold:
+      - A and B are in contact;
+      - A stands on a face: its axis closest to world z is within MAX_TILT of it (a block leaning on
+        another, one edge on the table, fails this and the height test);
+      - A's bottom is at B's top: the height of A's centre above B's is one block size within
+        HEIGHT_TOLERANCE;
+      - A is centred on B: their centres are at most CENTER_TOLERANCE apart horizontally (see there);
+      - A and B are at rest (linear speed below REST_SPEED).
+"""
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from slim_envs.props import make_prop, prop_spec
+from slim_envs.tasks.base import Milestone, TableTask, TaskInfo
+from slim_envs.tasks.layout import place_on_table, sample_separated
+
+COLORS = ("red", "green", "blue")
+STACK_ORDER = ("blue", "red", "green")   # bottom to top
+REGION_LOW, REGION_HIGH = (-0.18, 0.33), (0.18, 0.53)
+# Centre to centre, 7.5 cm between faces. The hand is ~9 cm wide across its closing axis but its fingers
+# splay up to ~10 cm out along it, so a hand reaching down with its closing axis across the direction to
+# the nearest block clears that block (the expert picks the face pair that allows this).
+MIN_SEPARATION = 0.12
+BLOCK_SIZE = prop_spec("block").dims["size"]
+# Horizontal offset allowed between stacked centres: a third of the edge. A block stays on another while
+# its centre of mass is over the lower face (offset < size / 2); in a three-block stack with offsets d1
+# (top on middle) and d2 (middle on bottom) the top two blocks' joint centre of mass sits d2 + d1 / 2 from
+# the bottom block's centre, which stays inside size / 2 for any d1, d2 <= size / 3. So "centred" within
+# this tolerance always describes a statically stable stack, and a block hanging over an edge does not
+# count.
+CENTER_TOLERANCE = BLOCK_SIZE / 3
+# Cubes resting face on face sit one size apart (contacts sink < 1 mm); 5 mm also accepts the 3.6 mm a
+# cube's centre rises when tipped by MAX_TILT onto an edge, while a block leaning on the lower one (an edge
+# on the table) or held above it is centimetres off.
+HEIGHT_TOLERANCE = 0.005
+MAX_TILT = np.deg2rad(10.0)
+REST_SPEED = 0.05        # m/s
+REST_STEPS = 5           # 0.25 s at rest, so a block bouncing through the pose does not count
+# Wooden blocks are rigid: contact time constant 0.01 s (4 physics steps, as the hand's), critically
+# damped, instead of the props' soft over-damped (0.02, 2). With the props' default the hand's 4 N m thumb
+# sinks 7.5 mm into a held block; with this, < 3.5 mm, and a block resting on another sinks < 1 mm.
+BLOCK_SOLREF = (0.01, 1.0)
+
+
+class BlockStack(TableTask):
+    __doc__ = __doc__
+    INFO = TaskInfo(
+        id="block_stack",
+        instruction="stack the red block on the blue block, then the green block on top",
+        horizon=600,   # ~2x the expert's median episode (~285 steps)
+        milestones=(Milestone("red_on_blue", 0.5, hold_steps=REST_STEPS),
+                    Milestone("stack_complete", 1.0, hold_steps=REST_STEPS)),
+    )
+
+    def build_scene(self) -> None:
+        self.blocks = {}
+        for color in COLORS:
+            block = make_prop("block", color=color, model_name=f"{color}_block", solref=BLOCK_SOLREF)
+            self.blocks[color] = self.add_object(color, block)
+
+    def initialize_layout(self, physics, rng: np.random.Generator) -> None:
+        points = sample_separated(rng, len(COLORS), REGION_LOW, REGION_HIGH, MIN_SEPARATION)
+        for color, xy in zip(COLORS, points):
+            place_on_table(physics, self, color, xy, yaw=rng.uniform(0.0, 2 * np.pi),
+                           z=self.rest_height(physics, self.blocks[color]))
+
+    # ----------------------------------------------------------------- milestones
+    def _upright(self, physics, color: str) -> bool:
+        _, quat = self.object_pose(physics, color)
+        mat = np.empty(9)
+        mujoco.mju_quat2Mat(mat, quat)
+        # Row 2 holds each body axis's world-z component; a face is up when one of them is ~ +-1.
+        return float(np.abs(mat.reshape(3, 3)[2]).max()) > np.cos(MAX_TILT)
+
+    def _at_rest(self, physics, color: str) -> bool:
+        return float(np.linalg.norm(self.object_velocity(physics, color)[:3])) < REST_SPEED
+
+    def rests_on(self, physics, upper: str, lower: str) -> bool:
+        """Block ``upper`` rests on block ``lower`` (see the module doc); says nothing about the hand."""
+        up_pos, _ = self.object_pose(physics, upper)
+        low_pos, _ = self.object_pose(physics, lower)
+        touching = self.contacts_between(physics, self.body_geoms(physics, self.blocks[upper]),
+                                         self.body_geoms(physics, self.blocks[lower])) > 0
+        return bool(touching and self._upright(physics, upper)
+                    and abs(up_pos[2] - low_pos[2] - BLOCK_SIZE) < HEIGHT_TOLERANCE
+                    and np.linalg.norm(up_pos[:2] - low_pos[:2]) < CENTER_TOLERANCE
+                    and self._at_rest(physics, upper) and self._at_rest(physics, lower))
+
+    def evaluate(self, physics) -> dict[str, bool]:
+        bottom, middle, top = STACK_ORDER
+        released = {c: not self.touches_hand(physics, self.blocks[c]) for c in COLORS}
+        base_on_table = self.contacts_between(physics, self.body_geoms(physics, self.blocks[bottom]),
+                                              self.table_geoms(physics)) > 0
+        first = self.rests_on(physics, middle, bottom) and released[middle] and released[bottom]
+        full = (first and self.rests_on(physics, top, middle) and released[top]
+                and base_on_table and self._upright(physics, bottom))
+        return {"red_on_blue": bool(first), "stack_complete": bool(full)}
+
+    def task_privileged(self, physics) -> dict[str, np.ndarray]:
+        # The stacking order as indices into COLORS (bottom first), so an expert need not parse the
+        # instruction; the block edge for placement heights.
+        return {"block_size": np.array([BLOCK_SIZE]),
+                "stack_order": np.array([COLORS.index(c) for c in STACK_ORDER], float)}

@@ -1,0 +1,59 @@
+"""Arguments of `slim-policy train` and their translation into TrainOptions.
+
+Single process: ``slim-policy train --stage 1 --config tiny --data demos/ --out runs/s1``.
+Data parallel: ``torchrun --nproc_per_node 2 -m slim_policy.cli train ...`` (same arguments; --batch-size is
+the global batch). Stage 2 from Stage 1: ``--stage 2 --init runs/s1`` (a run dir means its newest
+checkpoint); Stage 2 without --init is the Stage-2-only ablation, recorded in run.json.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+
+import torch
+
+from slim_policy.config import preset_names
+from slim_policy.train.options import TrainOptions
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--stage", type=int, choices=(1, 2), required=True)
+    p.add_argument("--config", required=True, help=f"preset (model and training): {', '.join(preset_names())}")
+    p.add_argument("--data", required=True, help="directory of demonstration HDF5 files (`slim-envs demos --out`)")
+    p.add_argument("--out", required=True, help="run directory (re-running the same command resumes it)")
+    p.add_argument("--init", default=None, help="checkpoint or run directory to start from (Stage 2: Stage 1's run)")
+    length = p.add_mutually_exclusive_group()
+    length.add_argument("--steps", type=int, default=None, help="total optimiser steps")
+    length.add_argument("--epochs", type=float, default=None, help="passes over the windows (default: the preset's)")
+    p.add_argument("--batch-size", type=int, default=None, help="GLOBAL batch size (default: the preset's)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=int, default=0, help="DataLoader worker processes (do not change results)")
+    p.add_argument("--no-ema", action="store_true", help="Stage 1 ablation: FDM target from the online encoder")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config field, e.g. vision.image_size=32 or train.stage1.warmup_steps=10 "
+                        "(repeatable; recorded in the run)")
+    p.add_argument("--device", default=None, help="cpu | cuda (default: cuda when available)")
+    p.add_argument("--keep", type=int, default=3, help="newest checkpoints to keep (default 3)")
+    p.add_argument("--threads", type=int, default=None, help="torch intra-op threads (default: torch's)")
+    p.add_argument("--lang-cache", default=None, help="on-disk language-embedding cache directory")
+    p.add_argument("--language-path", default=None, help="local T5-small directory (paper preset)")
+
+
+def options_from_args(args: argparse.Namespace) -> TrainOptions:
+    return TrainOptions(stage=args.stage, config=args.config, data=args.data, out=args.out, init=args.init,
+                        steps=args.steps, epochs=args.epochs, batch_size=args.batch_size, seed=args.seed,
+                        workers=args.workers, ema=not args.no_ema, overrides=tuple(args.overrides),
+                        device=args.device, keep=args.keep, lang_cache=args.lang_cache,
+                        language_path=args.language_path)
+
+
+def run(args: argparse.Namespace) -> int:
+    from slim_policy.train.loop import train
+
+    opts = options_from_args(args)
+    if args.threads is not None:
+        torch.set_num_threads(args.threads)
+    summary = train(opts)
+    if summary["rank"] == 0:
+        print(json.dumps(summary, indent=2))
+    return 0 if not summary["interrupted"] else 130

@@ -1,0 +1,89 @@
+"""Frozen training configs (the optimiser recipe, schedule and batch), with presets named like the model's.
+
+``slim-policy train --config NAME`` takes the model preset NAME from slim_policy.config and the training
+preset NAME from here. ``paper`` is the paper's recipe verbatim (SLIM.md, "Training"). ``tiny`` keeps its
+form (AdamW betas/eps, decay on matrices, clip 1.0, warmup then cosine to 1e-6, bf16, per-group rates) but
+rescales the numbers for a from-scratch 2-block model trained for minutes to hours on a CPU:
+- its visual encoder starts from random weights, not DINOv2, so 1e-5 would barely move it: vision 1e-4;
+- the action model and the rest get 3e-4 (a d=128 trunk tolerates, and in short runs needs, larger steps);
+- warmup 100 / 200 steps instead of 2,000 / 5,000, because its whole run is a few thousand steps;
+- global batch 32 instead of 128 (2 CPU cores).
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+PRECISIONS = ("bf16", "fp32")
+STAGES = (1, 2)
+
+
+@dataclass(frozen=True)
+class StageSchedule:
+    warmup_steps: int
+    epochs: float                 # default length when neither --steps nor --epochs is given
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    name: str
+    lr_action: float = 1e-4       # the action stream: its trunk half, action encoder, registers, time MLP, head
+    lr_vision: float = 1e-5       # the visual encoder g_psi
+    lr_rest: float = 2.5e-5       # everything else (observation stream, interfaces, language projection, FDM head)
+    lr_min: float = 1e-6          # the cosine ends here, for every group
+    betas: tuple[float, float] = (0.9, 0.95)
+    eps: float = 1e-8
+    weight_decay: float = 0.01    # matrices only (slim_policy.params.takes_decay)
+    grad_clip: float = 1.0
+    precision: str = "bf16"       # autocast dtype of the forward pass; parameters and optimiser stay fp32
+    batch_size: int = 128         # GLOBAL batch, split evenly across data-parallel processes
+    stage1: StageSchedule = StageSchedule(warmup_steps=2000, epochs=3)
+    stage2: StageSchedule = StageSchedule(warmup_steps=5000, epochs=40)
+    save_every: int = 5000        # optimiser steps between checkpoints (and one at the end)
+    diag_every: int = 100         # Stage-1 collapse diagnostics every this many steps (an SVD per call)
+
+    def __post_init__(self) -> None:
+        if self.precision not in PRECISIONS:
+            raise ValueError(f"precision {self.precision!r} is not one of {PRECISIONS}")
+        if min(self.lr_action, self.lr_vision, self.lr_rest) < self.lr_min:
+            raise ValueError("every peak learning rate must be >= lr_min")
+        if self.batch_size < 1 or self.save_every < 1 or self.diag_every < 1:
+            raise ValueError("batch_size, save_every and diag_every must be >= 1")
+
+    def stage(self, stage: int) -> StageSchedule:
+        if stage not in STAGES:
+            raise ValueError(f"stage must be one of {STAGES}, got {stage}")
+        return self.stage1 if stage == 1 else self.stage2
+
+    def group_lrs(self) -> dict[str, float]:
+        return {"action": self.lr_action, "vision": self.lr_vision, "rest": self.lr_rest}
+
+
+_PRESETS: dict[str, TrainConfig] = {}
+
+
+def _register(config: TrainConfig) -> TrainConfig:
+    if config.name in _PRESETS:
+        raise ValueError(f"duplicate training preset name {config.name!r}")
+    _PRESETS[config.name] = config
+    return config
+
+
+PAPER = _register(TrainConfig(name="paper"))
+TINY = _register(TrainConfig(
+    name="tiny", lr_action=3e-4, lr_vision=1e-4, lr_rest=3e-4, batch_size=32,
+    stage1=StageSchedule(warmup_steps=100, epochs=3), stage2=StageSchedule(warmup_steps=200, epochs=40),
+    save_every=500, diag_every=50,
+))
+
+
+def get_train_config(name: str) -> TrainConfig:
+    try:
+        return _PRESETS[name]
+    except KeyError:
+        raise ValueError(f"no training preset {name!r}; valid: {', '.join(_PRESETS)}") from None
+
+
+def train_config_to_dict(config: TrainConfig) -> dict[str, Any]:
+    return dataclasses.asdict(config)

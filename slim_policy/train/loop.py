@@ -1,0 +1,265 @@
+"""The training loop: one function, ``train(options)``, for both stages, one or many processes.
+
+Per optimiser step: learning rates from the schedule (a function of the step), the global batch's flow
+randomness drawn from a (seed, step) stream and sliced per rank, a bf16-autocast forward of the stage's
+objective, backward, clip to 1.0, AdamW, then (Stage 1) the EMA target update. Rank 0 appends one JSON
+line per step to ``metrics.jsonl`` and writes checkpoints every ``save_every`` steps and at the end.
+
+Re-running the same command resumes from the newest checkpoint of ``--out``: weights, optimiser, EMA,
+RNG and the (epoch, batch) position are restored, metrics past the checkpoint are dropped, and the steps
+that follow are the same computation as in an uninterrupted run. SIGINT/SIGTERM stop after the current
+step with a checkpoint (a second signal interrupts at once).
+"""
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import signal
+import threading
+import time
+from pathlib import Path
+from typing import Any, Callable, Iterator
+
+import torch
+from torch import nn
+from torch.nn.parallel import DistributedDataParallel
+from torch.utils.data import DataLoader
+from tqdm import tqdm
+
+from slim_policy.checkpoint import read_config, resolve_checkpoint
+from slim_policy.config import SlimConfig, config_to_dict
+from slim_policy.ema import EmaEncoder
+from slim_policy.flow import sample_tau
+from slim_policy.language import LanguageCache, build_encoder
+from slim_policy.model import SlimModel, build_model
+from slim_policy.normalize import NormStats
+from slim_policy.objectives import Batch, stage1_loss, stage2_loss
+from slim_policy.train import ddp
+from slim_policy.train.config import TrainConfig
+from slim_policy.train.data import Collate, build_dataset, norm_stats_of, seed_worker, to_batch
+from slim_policy.train.diagnostics import collapse_diagnostics
+from slim_policy.train.optim import build_optimizer
+from slim_policy.train.options import TrainOptions, check_or_write_run, identity, resolve_configs
+from slim_policy.train.plots import read_metrics, write_plots
+from slim_policy.train.sampler import GlobalBatchSampler, derive_seed
+from slim_policy.train.schedule import set_learning_rates
+from slim_policy.train.state import Position, latest_training_checkpoint, load_training_state, save_training_checkpoint
+
+METRICS, STATS = "metrics.jsonl", "norm_stats.json"
+PLOT_EVERY_S = 300.0   # figures are redrawn at a checkpoint at most this often (and always at the end)
+# Parameters no objective of the stage reads: frozen, so every process (and the single-process reference)
+# skips them identically, and DDP needs no unused-parameter search. mask_token is DINOv2's masked-image
+# token, kept only so real checkpoints load; the future-latent head serves the Stage-1 FDM only.
+UNUSED = {1: ("vision.mask_token",), 2: ("vision.mask_token", "future_head.")}
+StepHook = Callable[[int, dict[str, Any]], None]
+
+
+class StageObjective(nn.Module):
+    """The stage's loss as a module's forward, so DistributedDataParallel can wrap it."""
+
+    def __init__(self, model: SlimModel, stage: int):
+        super().__init__()
+        self.model, self.stage = model, stage
+
+    def forward(self, batch: Batch, ema: EmaEncoder | None) -> dict[str, torch.Tensor]:
+        if self.stage == 1:
+            return stage1_loss(self.model, ema, batch, None)
+        return stage2_loss(self.model, batch, None)
+
+
+def freeze_unused(model: SlimModel, stage: int) -> None:
+    for name, p in model.named_parameters():
+        if name.startswith(UNUSED[stage]):
+            p.requires_grad_(False)
+
+
+def flow_draws(cfg: SlimConfig, seed: int, step: int, global_batch: int, lo: int, hi: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """tau (b,) and eps (b, H, A) of samples lo..hi of the global batch of ``step``: drawn for the whole
+    global batch, then sliced, so they do not depend on the number of processes."""
+    g = torch.Generator().manual_seed(derive_seed(seed, "flow", step))
+    tau = sample_tau(global_batch, cfg.tau_sampler, g, "cpu", cfg.tau_beta_alpha, cfg.tau_beta_max)    # (B,)
+    noise = torch.randn(global_batch, cfg.horizon, cfg.action_dim, generator=g)                        # (B, H, A)
+    return tau[lo:hi], noise[lo:hi]
+
+
+def load_init(model: SlimModel, init: str) -> Path:
+    """Weights of another run's checkpoint (Stage 1 -> Stage 2); its EMA encoder is deliberately not read."""
+    from safetensors.torch import load_file
+
+    directory = resolve_checkpoint(init)
+    theirs = read_config(directory)
+    if theirs != model.cfg:
+        ours, other = config_to_dict(model.cfg), config_to_dict(theirs)
+        diff = sorted(k for k in ours if ours[k] != other[k])
+        raise ValueError(f"--init {directory} was trained with another model config (differs in: {', '.join(diff)})")
+    device = next(model.parameters()).device
+    model.load_state_dict(load_file(str(directory / "model.safetensors"), device=str(device)), strict=True)
+    return directory
+
+
+def _load_or_fit_stats(run: Path, dataset, d: ddp.Dist) -> NormStats:
+    """Computed once, on the first start, by rank 0; every later start and every rank reads the file."""
+    path = run / STATS
+    if d.main and not path.is_file():
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(norm_stats_of(dataset).to_dict(), indent=2) + "\n")
+        tmp.replace(path)
+    ddp.barrier(d)
+    return NormStats.from_dict(json.loads(path.read_text()))
+
+
+def _truncate_metrics(path: Path, step: int) -> None:
+    """After a resume from step N, drop rows of steps > N (they are recomputed, identically)."""
+    if path.is_file():
+        keep = [m for m in read_metrics(path) if m["step"] <= step]
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text("".join(json.dumps(m) + "\n" for m in keep))
+        tmp.replace(path)
+
+
+@contextlib.contextmanager
+def _stop_on_signal() -> Iterator[threading.Event]:
+    """First SIGINT/SIGTERM sets the event (stop after this step, with a checkpoint); a second one raises."""
+    stop = threading.Event()
+    if threading.current_thread() is not threading.main_thread():
+        yield stop
+        return
+
+    def handler(signum, frame):
+        if stop.is_set():
+            raise KeyboardInterrupt
+        stop.set()
+
+    previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield stop
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+
+
+def train(opts: TrainOptions, on_step: StepHook | None = None) -> dict[str, Any]:
+    """Run (or resume) training; returns a summary. ``on_step(step, record)`` runs after every step."""
+    d = ddp.init_distributed(opts.device)
+    try:
+        with _stop_on_signal() as stop:
+            return _train(opts, d, stop, on_step)
+    finally:
+        ddp.shutdown(d)
+
+
+def _total_steps(opts: TrainOptions, train_cfg: TrainConfig, per_epoch: int) -> int:
+    if opts.steps is not None:
+        return opts.steps
+    epochs = opts.epochs if opts.epochs is not None else train_cfg.stage(opts.stage).epochs
+    return max(1, math.ceil(epochs * per_epoch))
+
+
+def _train(opts: TrainOptions, d: ddp.Dist, stop: threading.Event, on_step: StepHook | None) -> dict[str, Any]:
+    model_cfg, train_cfg = resolve_configs(opts)
+    run = Path(opts.out)
+    batch_size = opts.batch_size or train_cfg.batch_size
+    if batch_size % d.world:
+        raise ValueError(f"--batch-size {batch_size} does not split evenly over {d.world} processes")
+    dataset = build_dataset(opts.data, model_cfg)
+    per_epoch = GlobalBatchSampler.batches_per_epoch(len(dataset), batch_size)
+    if per_epoch < 1:
+        raise ValueError(f"{opts.data} has {len(dataset)} windows, fewer than one batch of {batch_size}")
+    total = _total_steps(opts, train_cfg, per_epoch)
+    schedule = train_cfg.stage(opts.stage)
+    ident = identity(opts, model_cfg, train_cfg, batch_size, total)
+    extra = {"windows": len(dataset), "batches_per_epoch": per_epoch, "world_size": d.world}
+    if d.main:
+        check_or_write_run(run, ident, extra, write=True)
+    ddp.barrier(d)
+    if not d.main:
+        check_or_write_run(run, ident, extra, write=False)
+    stats = _load_or_fit_stats(run, dataset, d)
+
+    model = build_model(model_cfg, device=d.device, seed=opts.seed).train()
+    init_dir = load_init(model, opts.init) if opts.init else None
+    freeze_unused(model, opts.stage)
+    ema = EmaEncoder(model.vision, model_cfg.ema_momentum) if opts.stage == 1 and opts.ema else None
+    optimizer = build_optimizer(model, train_cfg)
+    pos = Position()
+    resumed = latest_training_checkpoint(run)
+    if resumed is not None:
+        pos = load_training_state(resumed, model, optimizer, ema)
+    metrics_path = run / METRICS
+    if d.main:
+        _truncate_metrics(metrics_path, pos.step)
+
+    language = LanguageCache(build_encoder(model_cfg.language, path=opts.language_path, device="cpu"),
+                             model_cfg.language.max_tokens, cache_dir=opts.lang_cache)
+    objective = StageObjective(model, opts.stage)
+    net = (DistributedDataParallel(objective, device_ids=[d.device.index] if d.device.type == "cuda" else None)
+           if d.enabled else objective)
+    params = [p for p in model.parameters() if p.requires_grad]
+    local = batch_size // d.world
+    lo, hi = d.rank * local, (d.rank + 1) * local
+    amp = torch.autocast(d.device.type, dtype=torch.bfloat16, enabled=train_cfg.precision == "bf16")
+    meta = {"stage": opts.stage, "run": str(run), "train_config": train_cfg.name, "init": str(init_dir) if init_dir else None,
+            "ema": ema is not None}
+    saved, started, first_step, plotted = None, time.perf_counter(), pos.step, time.perf_counter()
+    log = open(metrics_path, "a") if d.main else None
+    bar = tqdm(total=total, initial=pos.step, disable=not d.main, desc=f"stage {opts.stage}", dynamic_ncols=True)
+    try:
+        while pos.step < total and not stop.is_set():
+            sampler = GlobalBatchSampler(len(dataset), batch_size, opts.seed, pos.epoch, pos.batch, d.rank, d.world)
+            loader = DataLoader(dataset, batch_sampler=sampler, num_workers=opts.workers, collate_fn=Collate(stats),
+                                worker_init_fn=seed_worker, pin_memory=d.device.type == "cuda",
+                                generator=torch.Generator().manual_seed(derive_seed(opts.seed, "loader", pos.epoch)))
+            for collated in loader:
+                lrs = set_learning_rates(optimizer, pos.step, schedule.warmup_steps, total, train_cfg.lr_min)
+                tau, noise = flow_draws(model_cfg, opts.seed, pos.step, batch_size, lo, hi)
+                batch = to_batch(collated, language, model_cfg.vision.image_size, d.device, opts.stage, tau, noise)
+                with amp:
+                    out = net(batch, ema)
+                optimizer.zero_grad(set_to_none=True)
+                out["loss"].backward()
+                grad_norm = torch.nn.utils.clip_grad_norm_(params, train_cfg.grad_clip)
+                optimizer.step()
+                if ema is not None:
+                    ema.update(model.vision)
+                pos = Position(pos.step + 1, pos.epoch, pos.batch + 1)
+                if pos.batch == per_epoch:
+                    pos = Position(pos.step, pos.epoch + 1, 0)
+                losses = {k: v for k, v in out.items() if k in ("loss", "idm", "fdm", "policy")}
+                # One all-reduce per step carries the losses and the stop flag, so all ranks stop together.
+                reduced = ddp.mean_across(d, {**losses, "_stop": torch.tensor(float(stop.is_set()))})
+                if reduced.pop("_stop") > 0:
+                    stop.set()
+                record = {"step": pos.step, "epoch": pos.epoch, "stage": opts.stage, **reduced,
+                          "grad_norm": grad_norm.item(), "lr": lrs,
+                          "wall_s": round(time.perf_counter() - started, 3)}
+                if opts.stage == 1 and (pos.step % train_cfg.diag_every == 0 or pos.step in (1, total)):
+                    record["diagnostics"] = collapse_diagnostics(out["future"], out["fdm_prediction"],
+                                                                 out["fdm_target"])
+                if log is not None:
+                    log.write(json.dumps(record) + "\n")
+                    log.flush()
+                bar.update(1)
+                bar.set_postfix(loss=f"{record['loss']:.4f}", refresh=False)
+                if on_step is not None:
+                    on_step(pos.step, record)
+                last = pos.step == total or stop.is_set()
+                if pos.step % train_cfg.save_every == 0 or last:
+                    if d.main:
+                        saved = save_training_checkpoint(run, model, stats, optimizer, pos, ema, meta, opts.keep)
+                        if last or time.perf_counter() - plotted > PLOT_EVERY_S:
+                            write_plots(run, read_metrics(metrics_path))
+                            plotted = time.perf_counter()
+                    ddp.barrier(d)
+                if pos.step >= total or stop.is_set():
+                    break
+    finally:
+        bar.close()
+        if log is not None:
+            log.close()
+    elapsed = time.perf_counter() - started
+    return {"run": str(run), "stage": opts.stage, "step": pos.step, "total_steps": total,
+            "checkpoint": str(saved) if saved else (str(resumed) if resumed else None),
+            "resumed_from": str(resumed) if resumed else None, "interrupted": pos.step < total,
+            "world_size": d.world, "rank": d.rank, "steps_this_run": pos.step - first_step,
+            "steps_per_s": round((pos.step - first_step) / elapsed, 3) if elapsed > 0 else None}

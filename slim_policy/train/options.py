@@ -1,0 +1,127 @@
+"""What a training run is: its options, the configs they resolve to, and the identity a resume must match.
+
+``overrides`` are ``key=value`` strings on the model config (``vision.image_size=32``) or, with the prefix
+``train.``, on the training config (``train.stage1.warmup_steps=10``). Values are parsed as the field's
+type; the resolved configs (not the strings) are what the run records and what a checkpoint stores.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from slim_policy.config import SlimConfig, config_to_dict, get_config
+from slim_policy.train.config import TrainConfig, get_train_config, train_config_to_dict
+
+RUN_FILE = "run.json"
+RUN_FORMAT = "slim-train-run/1"
+TRAIN_PREFIX = "train."
+
+
+@dataclass(frozen=True)
+class TrainOptions:
+    stage: int
+    config: str
+    data: str
+    out: str
+    init: str | None = None           # checkpoint (or run dir) to start from; Stage 2 without it = ablation
+    steps: int | None = None          # total optimiser steps; or
+    epochs: float | None = None       # passes over the training windows (default: the preset's per stage)
+    batch_size: int | None = None     # global batch (default: the preset's)
+    seed: int = 0
+    workers: int = 0                  # DataLoader worker processes (do not change the trajectory)
+    ema: bool = True                  # Stage 1: EMA target encoder; False = the collapse ablation
+    overrides: tuple[str, ...] = ()
+    device: str | None = None         # cpu | cuda (default: cuda when available)
+    keep: int = 3                     # checkpoints kept (newest)
+    lang_cache: str | None = None     # on-disk language-embedding cache dir
+    language_path: str | None = None  # local T5-small dir for the paper preset
+
+    def __post_init__(self) -> None:
+        if self.stage not in (1, 2):
+            raise ValueError(f"--stage must be 1 or 2, got {self.stage}")
+        if self.steps is not None and self.epochs is not None:
+            raise ValueError("give --steps or --epochs, not both")
+        if (self.steps is not None and self.steps < 1) or (self.epochs is not None and self.epochs <= 0):
+            raise ValueError("--steps must be >= 1 and --epochs > 0")
+        if self.stage == 2 and not self.ema:
+            raise ValueError("--no-ema applies to Stage 1 only (Stage 2 has no EMA target)")
+
+
+def _parse_value(current: Any, text: str, key: str) -> Any:
+    if isinstance(current, bool):
+        if text.lower() not in ("true", "false", "1", "0"):
+            raise ValueError(f"override {key}: expected true/false, got {text!r}")
+        return text.lower() in ("true", "1")
+    if isinstance(current, (int, float, str)):
+        try:
+            return type(current)(text)
+        except ValueError:
+            raise ValueError(f"override {key}: expected {type(current).__name__}, got {text!r}") from None
+    if isinstance(current, tuple):
+        return tuple(_parse_value(c, t.strip(), key) for c, t in zip(current, text.split(","), strict=True))
+    raise ValueError(f"override {key}: field of type {type(current).__name__} cannot be set")
+
+
+def _replace_path(obj: Any, path: list[str], text: str, key: str) -> Any:
+    names = {f.name for f in dataclasses.fields(obj)}
+    if path[0] not in names or path[0] == "name":
+        raise ValueError(f"override {key}: {type(obj).__name__} has no settable field {path[0]!r} "
+                         f"(fields: {', '.join(sorted(names - {'name'}))})")
+    current = getattr(obj, path[0])
+    if len(path) == 1:
+        if dataclasses.is_dataclass(current):
+            raise ValueError(f"override {key}: {path[0]} is a group; set one of its fields")
+        return dataclasses.replace(obj, **{path[0]: _parse_value(current, text, key)})
+    if not dataclasses.is_dataclass(current):
+        raise ValueError(f"override {key}: {path[0]} has no fields")
+    return dataclasses.replace(obj, **{path[0]: _replace_path(current, path[1:], text, key)})
+
+
+def resolve_configs(opts: TrainOptions) -> tuple[SlimConfig, TrainConfig]:
+    model_cfg, train_cfg = get_config(opts.config), get_train_config(opts.config)
+    for item in opts.overrides:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"override {item!r} is not key=value")
+        if key.startswith(TRAIN_PREFIX):
+            train_cfg = _replace_path(train_cfg, key[len(TRAIN_PREFIX):].split("."), value, key)
+        else:
+            model_cfg = _replace_path(model_cfg, key.split("."), value, key)
+    return model_cfg, train_cfg
+
+
+def identity(opts: TrainOptions, model_cfg: SlimConfig, train_cfg: TrainConfig, batch_size: int,
+             total_steps: int) -> dict[str, Any]:
+    """Everything that decides the trajectory; a re-run of the same command must reproduce it to resume.
+    Worker count, device, checkpoint retention and caches are left out: they do not change the result."""
+    return {"stage": opts.stage, "data": str(Path(opts.data).resolve()),
+            "init": str(Path(opts.init).resolve()) if opts.init else None,
+            "ablation": "stage2_only" if opts.stage == 2 and not opts.init else (
+                "no_ema" if opts.stage == 1 and not opts.ema else None),
+            "ema": opts.stage == 1 and opts.ema, "seed": opts.seed, "batch_size": batch_size,
+            "total_steps": total_steps, "model_config": config_to_dict(model_cfg),
+            "train_config": train_config_to_dict(train_cfg)}
+
+
+def check_or_write_run(run: Path, ident: dict[str, Any], extra: dict[str, Any], write: bool) -> None:
+    """First start: record the run (rank 0). Re-run: the recorded identity must match, field by field."""
+    path = run / RUN_FILE
+    if path.is_file():
+        recorded = json.loads(path.read_text())
+        old = recorded.get("identity", {})
+        # JSON turns tuples into lists; compare in JSON form.
+        new = json.loads(json.dumps(ident))
+        diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
+        if diff:
+            raise ValueError(f"{run} holds a different run (differs in: {', '.join(diff)}); resume it with "
+                             f"the same command or choose another --out")
+        return
+    if write:
+        run.mkdir(parents=True, exist_ok=True)
+        payload = {"format": RUN_FORMAT, "identity": ident, **extra}
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(payload, indent=2) + "\n")
+        tmp.replace(path)

@@ -1,0 +1,74 @@
+"""`leaderboard verify`: the stored action logs replay every episode exactly, and forgeries that pass
+submit's consistency checks are caught episode by episode."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import test_leaderboard_support as sup
+from slim_envs.cli import main as cli_main
+from slim_envs.leaderboard.board import build_board
+from slim_envs.leaderboard.db import database
+from slim_envs.leaderboard.storage import list_entries
+
+
+def _entries(url):
+    with database(url) as engine:
+        return list_entries(engine)
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    return sup.sample_run(tmp_path_factory.getbasetemp())
+
+
+@pytest.fixture()
+def db(tmp_path):
+    return f"sqlite:///{tmp_path / 'board.sqlite'}"
+
+
+def _cli(*args) -> int:
+    return cli_main(["leaderboard", *map(str, args)])
+
+
+def test_a_genuine_entry_replays_exactly_and_the_board_says_so(run_dir, db, capsys):
+    assert _cli("submit", run_dir, "--db", db, "--allow-partial") == 0
+    assert _cli("verify", "1", "--db", db, "--quiet") == 0
+    out = capsys.readouterr().out
+    assert "entry 1: replayed 2 episode(s); every one matches its record" in out
+    (row,) = build_board(_entries(db)).apart
+    assert row.replay() == "verified"
+
+
+def test_forgeries_that_pass_submit_are_caught_by_verify(run_dir, db, tmp_path, capsys):
+    # Two episodes (trial 0 in both conditions), each forged in a way submit cannot see.
+    results = sup.sub_grid(sup.load(run_dir), sup.CONDITIONS, 1)
+    nominal, lighting = results["per_episode"]
+    nominal["milestones"]["carrot_grasped"] -= 20          # still score 1, still before the end
+    results = sup.recompute_aggregate(results)
+    variant = sup.write_variant(run_dir, tmp_path / "forged", results)
+    log = variant / lighting["actions_path"]
+    actions = np.load(log)
+    actions[:10, 2] = np.clip(actions[:10, 2] + 0.5, -1, 1)   # the arm moved otherwise than reported
+    np.save(log, actions)
+
+    assert _cli("submit", variant, "--db", db, "--allow-partial", "--name", "forged") == 0
+    assert _cli("verify", "forged", "--db", db, "--quiet") == 1
+    out = capsys.readouterr().out
+    assert "entry 1: replayed 2 episode(s); 2 do NOT match" in out
+    nominal_line = next(line for line in out.splitlines() if "carrot_in_bowl/nominal/0:" in line)
+    assert "milestones recorded" in nominal_line and "final_state_digest" not in nominal_line
+    lighting_line = next(line for line in out.splitlines() if "carrot_in_bowl/lighting/0:" in line)
+    assert "final_state_digest recorded" in lighting_line
+    (row,) = build_board(_entries(db)).apart
+    assert row.replay() == "FAILED"
+
+
+def test_an_entry_without_logs_cannot_be_verified(run_dir, db, tmp_path, capsys):
+    results = sup.load(run_dir)
+    for rec in results["per_episode"]:
+        rec["actions_path"] = None
+    variant = sup.write_variant(run_dir, tmp_path / "nologs", results)
+    assert _cli("submit", variant, "--db", db, "--allow-partial") == 0
+    assert _cli("verify", "1", "--db", db) == 2
+    assert "has no action logs to replay" in capsys.readouterr().err

@@ -1,0 +1,71 @@
+"""An interrupted and resumed training run computes exactly what an uninterrupted one does."""
+import os
+import signal
+
+import pytest
+import torch
+from safetensors.torch import load_file
+
+import test_slim_train_support as sup
+from slim_policy.checkpoint import resolve_checkpoint
+from slim_policy.testing import torch_threads
+from slim_policy.train.loop import train
+from slim_policy.train.plots import read_metrics
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    with torch_threads(1):
+        yield
+
+
+class Crash(RuntimeError):
+    pass
+
+
+def _crash_at(step):
+    def hook(s, record):
+        if s == step:
+            raise Crash(f"simulated crash after step {s}")
+    return hook
+
+
+def _interrupt_at(step):
+    def hook(s, record):
+        if s == step:
+            os.kill(os.getpid(), signal.SIGINT)     # what Ctrl-C does; the loop stops after this step
+    return hook
+
+
+def test_interrupted_and_resumed_run_matches_straight_run(tmp_path):
+    extra = ("train.save_every=2",)
+    straight = train(sup.options(tmp_path / "straight", extra=extra))
+    assert straight["step"] == 6 and not straight["interrupted"]
+
+    run = tmp_path / "resumed"
+    # 1) SIGINT after step 3: a checkpoint at step 3 (off the save_every grid), clean stop.
+    first = train(sup.options(run, extra=extra), on_step=_interrupt_at(3))
+    assert first["interrupted"] and first["step"] == 3
+    assert resolve_checkpoint(run).name == "step_00000003"
+    # 2) Same command: resumes at 3, then crashes after step 5 with no checkpoint since step 4.
+    with pytest.raises(Crash):
+        train(sup.options(run, extra=extra), on_step=_crash_at(5))
+    assert resolve_checkpoint(run).name == "step_00000004"
+    # 3) Same command again: resumes at 4 (step 5 is recomputed) and finishes.
+    last = train(sup.options(run, extra=extra))
+    assert last["resumed_from"].endswith("step_00000004") and last["step"] == 6
+
+    a, b = read_metrics(tmp_path / "straight" / "metrics.jsonl"), read_metrics(run / "metrics.jsonl")
+    assert [m["step"] for m in b] == list(range(1, 7))           # no duplicated or missing steps
+    for ma, mb in zip(a, b, strict=True):
+        # Exact equality: same ops in the same order on the same thread count (bf16 autocast included).
+        for key in ("loss", "idm", "fdm", "grad_norm", "lr"):
+            assert ma[key] == mb[key], (ma["step"], key)
+    assert a[0]["diagnostics"] == b[0]["diagnostics"]
+    wa = load_file(str(resolve_checkpoint(tmp_path / "straight") / "model.safetensors"))
+    wb = load_file(str(resolve_checkpoint(run) / "model.safetensors"))
+    assert wa.keys() == wb.keys() and all(torch.equal(wa[k], wb[k]) for k in wa)
+    ea = load_file(str(resolve_checkpoint(tmp_path / "straight") / "ema.safetensors"))
+    eb = load_file(str(resolve_checkpoint(run) / "ema.safetensors"))
+    assert all(torch.equal(ea[k], eb[k]) for k in ea)
+    assert a[-1]["loss"] != a[0]["loss"]                         # it trained
