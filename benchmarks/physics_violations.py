@@ -13,8 +13,8 @@ images are rendered, the experts do not read them). After every control step it 
 - PhysicsError (or any other exception) raised by the environment, which ends the episode.
 
 It prints, per task, the episodes with each kind of violation, the violating steps, the deepest contact
-and the lowest object point seen, and the expert's progress. Tasks without an expert are skipped. A
-healthy scene reports zero violations; the extremes show how much margin is left.
+(and the bodies in it) and the lowest object point seen, and the expert's progress. Tasks without an
+expert are skipped. A healthy scene reports zero violations; the extremes show how much margin is left.
 """
 from __future__ import annotations
 
@@ -52,6 +52,7 @@ class ViolationCounter:
         self.fall_steps = 0
         self.penetration_steps = 0
         self.deepest = 0.0          # m, largest contact depth involving a task object
+        self.deepest_pair = ""      # the bodies of that contact
         self.lowest = np.inf        # m, lowest collision point of a task object over the table
 
     def _over_table(self, xy: np.ndarray) -> bool:
@@ -75,9 +76,17 @@ class ViolationCounter:
         if n:
             involved = np.isin(data.contact.geom1[:n], self.geoms) | np.isin(data.contact.geom2[:n], self.geoms)
             if involved.any():
-                depth = float(-data.contact.dist[:n][involved].min())
-                self.deepest = max(self.deepest, depth)
+                i = int(np.flatnonzero(involved)[np.argmin(data.contact.dist[:n][involved])])
+                depth = float(-data.contact.dist[i])
+                if depth > self.deepest:
+                    self.deepest = depth
+                    pair = (data.contact.geom1[i], data.contact.geom2[i])
+                    self.deepest_pair = " / ".join(self._body(g) for g in pair)
                 self.penetration_steps += int(depth > PENETRATION_TOL)
+
+    def _body(self, geom: int) -> str:
+        model = self.env.physics.model.ptr
+        return mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, model.geom_bodyid[geom]) or "world"
 
 
 def run_task(task: str, condition: str, trials: int) -> dict:
@@ -92,7 +101,7 @@ def run_task(task: str, condition: str, trials: int) -> dict:
         rows.append({"trial": trial, "score": record["score"], "steps": record["steps"], "error": record["error"],
                      "physics_error": bool(record["error"] and "PhysicsError" in record["error"]),
                      "fall_steps": counter.fall_steps, "penetration_steps": counter.penetration_steps,
-                     "deepest_mm": 1000 * counter.deepest,
+                     "deepest_mm": 1000 * counter.deepest, "deepest_pair": counter.deepest_pair,
                      "lowest_mm": 1000 * counter.lowest if np.isfinite(counter.lowest) else None})
     env.close()
     lowest = [r["lowest_mm"] for r in rows if r["lowest_mm"] is not None]
@@ -106,6 +115,7 @@ def run_task(task: str, condition: str, trials: int) -> dict:
         "penetration_episodes": sum(r["penetration_steps"] > 0 for r in rows),
         "violating_steps": sum(r["fall_steps"] + r["penetration_steps"] for r in rows),
         "deepest_contact_mm": max(r["deepest_mm"] for r in rows),
+        "deepest_pair": max(rows, key=lambda r: r["deepest_mm"])["deepest_pair"],
         "lowest_point_mm": min(lowest) if lowest else None,
         "per_episode": rows,
     }
@@ -129,7 +139,7 @@ def main(argv=None) -> int:
     tasks = available_tasks() if args.tasks == "all" else tuple(args.tasks.split(","))
     reports = []
     header = (f"{'task':<16}{'episodes':>9}{'progress':>9}{'med.len':>8}{'PhysErr':>8}{'other':>6}{'fall':>6}"
-              f"{'penetr':>7}{'viol.steps':>11}{'deepest mm':>11}{'lowest mm':>10}{'s':>6}")
+              f"{'penetr':>7}{'viol.steps':>11}{'deepest mm':>11}{'lowest mm':>10}{'s':>6}  deepest contact")
     print(header)
     for task in tasks:
         if not _has_expert(task):
@@ -142,7 +152,7 @@ def main(argv=None) -> int:
         print(f"{task:<16}{r['episodes']:>9}{r['progress']:>9.1f}{r['median_steps']:>8.0f}{r['physics_errors']:>8}"
               f"{r['other_errors']:>6}{r['fall_through_episodes']:>6}{r['penetration_episodes']:>7}"
               f"{r['violating_steps']:>11}{r['deepest_contact_mm']:>11.2f}{lowest:>10}"
-              f"{time.perf_counter() - start:>6.0f}", flush=True)
+              f"{time.perf_counter() - start:>6.0f}  {r['deepest_pair']}", flush=True)
     total = sum(r["physics_errors"] + r["fall_through_episodes"] + r["penetration_episodes"] for r in reports)
     print(f"violations (episodes with a PhysicsError, fall-through or penetration > "
           f"{1000 * PENETRATION_TOL:.0f} mm): {total}")

@@ -2,7 +2,9 @@
 # Installs the Debian packages headless MuJoCo rendering needs: EGL with Mesa's software driver, and
 # OSMesa as the fallback. Idempotent; says what to install when it cannot do it itself.
 set -euo pipefail
-pkgs=(libegl1 libegl-mesa0 libgl1-mesa-dri libgles2 libosmesa6 ffmpeg)
+# EGL/Mesa (MUJOCO_GL=egl) and OSMesa (fallback) for headless rendering; chromium for the leaderboard
+# page's browser test; postgresql so the leaderboard's PostgreSQL tests run instead of skipping.
+pkgs=(libegl1 libegl-mesa0 libgl1-mesa-dri libgles2 libosmesa6 chromium postgresql)
 missing=()
 for p in "${pkgs[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

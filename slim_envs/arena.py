@@ -19,9 +19,9 @@ TABLE_HALF = (0.70, 0.55, 0.025)     # x, y, thickness/2 (m)
 TABLE_CENTER_Y = 0.30
 TABLE_HEIGHT = 0.75                  # floor to table top (m)
 WORKSPACE_CAMERA = "workspace"
-WORKSPACE_CAMERA_POS = (0.0, 1.20, 0.80)
-WORKSPACE_CAMERA_LOOKAT = (0.0, 0.30, 0.10)
-WORKSPACE_CAMERA_FOVY = 48.0
+WORKSPACE_CAMERA_POS = (0.0, 0.98, 0.62)
+WORKSPACE_CAMERA_LOOKAT = (0.0, 0.40, 0.06)
+WORKSPACE_CAMERA_FOVY = 52.0
 
 
 def lookat_xyaxes(pos, target, up=(0.0, 0.0, 1.0)) -> np.ndarray:

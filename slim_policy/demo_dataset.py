@@ -106,9 +106,10 @@ class DemoWindowDataset(Dataset):
         return self._handles[k]["data"][name]
 
     def _image(self, frame: np.ndarray) -> torch.Tensor:
-        out = torch.from_numpy(np.ascontiguousarray(frame))
-        if self.channels_first:
-            out = out.permute(2, 0, 1).contiguous()                 # (3, S, S)
+        # Transposed by numpy: torch's multi-threaded copy of a permuted uint8 tensor is ~100x slower on a
+        # busy machine (its threads wait for cores), and loader workers run many of these.
+        frame = np.ascontiguousarray(frame.transpose(2, 0, 1) if self.channels_first else frame)   # (3, S, S)
+        out = torch.from_numpy(frame)
         return out.float().div_(255.0) if self.image_dtype == "float32" else out
 
     def __getitem__(self, index: int) -> dict:

@@ -8,13 +8,12 @@ import numpy as np
 import pytest
 
 from slim_envs.env import make
+from slim_envs.experts.block_stack import GRASP_DZ, PINCH_OFFSET, PRECLOSE
 from slim_envs.spec import MAX_DELTA_POS
 from slim_envs.tasks.block_stack import BLOCK_SIZE, CENTER_TOLERANCE, COLORS, MIN_SEPARATION, REGION_HIGH, REGION_LOW
 from slim_envs.tasks.layout import place_on_table
 
 OPEN, CLOSED = -1.0, 1.0
-PRECLOSE = 0.1           # gripper command just short of touching a cube (as the expert closes, in two stages)
-PINCH_OFFSET = 0.013     # the fingers close on a point this far along the tool site's -y axis
 FAR_AWAY = {"red": (-0.25, 0.62), "green": (0.0, 0.64), "blue": (0.25, 0.62)}   # out of the hand's way
 
 
@@ -50,12 +49,8 @@ def put(env, color: str, xy, level: int = 0, yaw: float = 0.0) -> None:
 
 def put_tilted(env, color: str, pos, tilt: float) -> None:
     """A block at ``pos`` rotated by ``tilt`` about world y (a block leaning on an edge)."""
-    task = env.task
-    adr = task._object_qpos[color]
-    qpos = env.physics.data.ptr.qpos
-    qpos[adr:adr + 3] = pos
-    qpos[adr + 3:adr + 7] = (np.cos(tilt / 2), 0.0, np.sin(tilt / 2), 0.0)   # about world y
-    env.physics.data.ptr.qvel[task._object_dof[color]:task._object_dof[color] + 6] = 0.0
+    about_y = (np.cos(tilt / 2), 0.0, np.sin(tilt / 2), 0.0)
+    place_on_table(env.physics, env.task, color, pos[:2], z=pos[2], base_quat=about_y)
     mujoco.mj_forward(env.physics.model.ptr, env.physics.data.ptr)
 
 
@@ -156,16 +151,17 @@ def test_a_stack_still_held_by_the_hand_is_not_released(env):
     lift = 0.01                                             # green starts this far above its place on red
     green_z = rest_z(env) + 2 * (BLOCK_SIZE + 0.001)
     tcp, _ = task.robot.tcp_pose(physics)
-    grasp = np.array([tcp[0], tcp[1], green_z + lift - 0.008])   # the pinch below green's centre, as the expert
+    grasp = np.array([tcp[0], tcp[1], green_z + lift + GRASP_DZ])   # the expert's pinch height on a block
     hold(env, 40, OPEN, tcp_target=grasp)
     tcp, rot = task.robot.tcp_pose(physics)
     assert np.linalg.norm(tcp - grasp) < 0.005, "the arm did not get to the grasp pose"
-    pinch_xy = (tcp - PINCH_OFFSET * rot[:, 1])[:2]
+    pinch_xy = (tcp + PINCH_OFFSET * rot[:, 1])[:2]       # where the fingers meet
     put(env, "blue", pinch_xy)
     put(env, "red", pinch_xy, level=1)
     place_on_table(physics, task, "green", pinch_xy, z=green_z + lift)
     mujoco.mj_forward(model, physics.data.ptr)
-    # Close on green with gravity off (it would fall before the fingers arrive), then let it hang.
+    # Close on green (in two stages, as the expert) with gravity off (it would fall before the fingers
+    # arrive), then let it hang.
     gravity = model.opt.gravity.copy()
     model.opt.gravity[:] = 0
     hold(env, 8, PRECLOSE, tcp_target=grasp)

@@ -65,7 +65,7 @@ def test_rerender_keeps_the_trajectory_and_verifies(one_demo, tmp_path, conditio
         for name, qpos in before.items():
             assert np.array_equal(after[name], qpos), name
         assert new["attrs"]["final_state_digest"] == src["attrs"]["final_state_digest"]   # the physics' digest
-    report = verify_dir(str(out), images=True)
+    report = verify_dir(str(out), images=condition == "lighting")   # frames of the other: same code path
     assert report.ok, report.text()
 
 

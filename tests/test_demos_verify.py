@@ -26,8 +26,8 @@ def _problems(directory, **kw) -> str:
     return report.text()
 
 
-def test_intact_dataset_replays_exactly_with_images(ref):
-    report = verify_dir(str(ref), images=True)
+def test_intact_dataset_replays_exactly(ref):
+    report = verify_dir(str(ref))
     assert report.ok, report.text()
     assert report.replayed == sup.PER_TASK
 

@@ -7,6 +7,7 @@ import pytest
 
 from slim_envs.env import make
 from slim_envs.experts import ExpertPolicy
+from slim_envs.spec import MAX_DELTA_POS
 from slim_envs.tasks.layout import place_on_table
 from slim_envs.tasks.plate_stack import PLATES, TILT_TOLERANCE, up_axis
 
@@ -99,7 +100,6 @@ def test_plate_leaning_on_another_does_not_count(env, offset):
 def drive_tcp(env, goal: np.ndarray, gripper: float, steps: int, speed: float = 0.4):
     """Move the tool centre to ``goal`` (orientation held): each action steps the controller's target
     toward it (stepping from the measured pose instead would integrate the arm's lag and overshoot)."""
-    from slim_envs.spec import MAX_DELTA_POS
     task = env.task
     for _ in range(steps):
         delta = np.clip((goal - task.robot.controller.target_pos) / MAX_DELTA_POS, -speed, speed)

@@ -14,7 +14,8 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from slim_policy.train.options import TrainOptions
+from slim_policy.config import SlimConfig
+from slim_policy.train.options import TrainOptions, resolve_configs
 
 TASK = "carrot_in_bowl"
 # 32 px views (4 x 4 patches of 8 px per view): the smallest the tiny ViT handles with a real patch grid.
@@ -39,6 +40,11 @@ def demo_dir() -> Path:
 
 
 def options(out: Path, stage: int = 1, steps: int = 6, batch_size: int = 4, extra: tuple[str, ...] = (),
-            **changes) -> TrainOptions:
+            plots: bool = False, seed: int = 0, **changes) -> TrainOptions:
+    """Figures are off by default: drawing them costs more than these few training steps."""
     return TrainOptions(stage=stage, config="tiny", data=str(demo_dir()), out=str(out), steps=steps,
-                        batch_size=batch_size, seed=0, overrides=OVERRIDES + extra, **changes)
+                        batch_size=batch_size, seed=seed, overrides=OVERRIDES + extra, plots=plots, **changes)
+
+
+def resolved_model_config(opts: TrainOptions) -> SlimConfig:
+    return resolve_configs(opts)[0]

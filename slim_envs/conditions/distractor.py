@@ -30,12 +30,9 @@ class DistractorCondition(Condition):
 
     def apply_to_scene(self, task, rng) -> None:
         task.distractors = {}
-        for k, name in enumerate(self.props):
+        for name in self.props:
             entity = make_prop(name, model_name=f"distractor_{name}")
-            frame = task.attach_free(entity)
-            # Default pose (qpos0) parked apart, so a reset never starts with bodies piled up at the origin.
-            frame.pos = park_position(k)
-            task.distractors[name] = (entity, frame)
+            task.distractors[name] = (entity, task.attach_free(entity))
 
     def initialize_episode(self, task, physics, rng: np.random.Generator) -> None:
         model, data = physics.model.ptr, physics.data.ptr

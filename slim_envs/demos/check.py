@@ -115,7 +115,8 @@ def _check_demo(group: h5py.Group, env_args: dict) -> tuple[list[str], int]:
         if length is not None and (ds.ndim == 0 or ds.shape[0] != length):
             problems.append(f"{path} has {ds.shape[0] if ds.ndim else 0} steps but actions has {length}")
         if tail is not None and ds.shape[1:] != tail:
-            problems.append(f"{path} has shape {ds.shape}, expected (T, {', '.join(map(str, tail))})".replace(", )", ")"))
+            expected = "(T, " + ", ".join(map(str, tail)) + ")" if tail else "(T,)"
+            problems.append(f"{path} has shape {ds.shape}, expected {expected}")
         elif tail is None and ds.ndim != 2:
             problems.append(f"{path} has shape {ds.shape}, expected (T, state size)")
     if "num_samples" in group.attrs and length is not None and int(group.attrs["num_samples"]) != length:

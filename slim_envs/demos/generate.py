@@ -79,42 +79,50 @@ def generate(cfg: DemoConfig, *, show_progress: bool = True) -> list[StemReport]
             active.add(cell)
     kept = {cell: 0 for cell in stores}
     bar = None
-    while active:
-        todo: list[CandidateKey] = []
-        for cell in sorted(active):
-            store = stores[cell]
-            outcomes = store.outcomes()
-            sources = store.sources(outcomes)
-            p = staging.plan(outcomes, set(sources), cfg.per_task, cfg.candidate_limit)
-            kept[cell] = p.kept
-            if p.complete:
-                _build(store, p.selected, sources, cfg)
-                reports[cell].demos, reports[cell].status = len(p.selected), "built"
-                active.discard(cell)
-            elif p.exhausted or _hopeless(outcomes):
-                reports[cell].demos = p.kept
-                reports[cell].status = "gave up" if _hopeless(outcomes) else "exhausted"
-                active.discard(cell)
-            else:
-                todo += [CandidateKey(cell[0], cell[1], j) for j in p.todo]
-        if bar is None:   # created once the resumed count is known, so its ETA only counts new demos
-            done = sum(r.demos if r.status == "built" else kept[c] for c, r in reports.items())
-            bar = _progress_bar(len(stores) * cfg.per_task, done, show_progress)
-        for outcome, image in execute(worker.init, (cfg.image_size, cfg.render_mode), worker.run, todo,
-                                      workers=cfg.workers, backend=cfg.backend, ray_address=cfg.ray_address):
-            cell = (outcome["task"], outcome["condition"])
-            stores[cell].commit(outcome, image)
-            reports[cell].attempts += 1
-            if staging.is_kept(outcome):
-                kept[cell] += 1
-                bar.update(1)
-            else:
-                reports[cell].failures += 1
-            bar.set_postfix_str(f"{outcome['task']}/{outcome['condition']}/{outcome['candidate']} "
-                                f"score={outcome['score']:g} failed={sum(r.failures for r in reports.values())}")
-    if bar is not None:
-        bar.close()
+    try:
+        while active:
+            todo = _plan_round(stores, active, reports, kept, cfg)
+            if bar is None:   # created once the resumed count is known, so its ETA only counts new demos
+                done = sum(r.demos if r.status == "built" else kept[c] for c, r in reports.items())
+                bar = _progress_bar(len(stores) * cfg.per_task, done, show_progress)
+            for outcome, image in execute(worker.init, (cfg.image_size, cfg.render_mode), worker.run, todo,
+                                          workers=cfg.workers, backend=cfg.backend, ray_address=cfg.ray_address):
+                cell = (outcome["task"], outcome["condition"])
+                stores[cell].commit(outcome, image)
+                reports[cell].attempts += 1
+                if staging.is_kept(outcome):
+                    kept[cell] += 1
+                    bar.update(1)
+                else:
+                    reports[cell].failures += 1
+                bar.set_postfix_str(f"{outcome['task']}/{outcome['condition']}/{outcome['candidate']} "
+                                    f"score={outcome['score']:g} failed={sum(r.failures for r in reports.values())}")
+    finally:
+        if bar is not None:
+            bar.close()
     return [reports[cell] for cell in sorted(reports)]
+
+
+def _plan_round(stores: dict, active: set, reports: dict, kept: dict, cfg: DemoConfig) -> list[CandidateKey]:
+    """Build the files whose selection is final, retire the hopeless, and list the candidates to run."""
+    todo: list[CandidateKey] = []
+    for cell in sorted(active):
+        store = stores[cell]
+        outcomes = store.outcomes()
+        sources = store.sources(outcomes)
+        p = staging.plan(outcomes, set(sources), cfg.per_task, cfg.candidate_limit)
+        kept[cell] = p.kept
+        if p.complete:
+            _build(store, p.selected, sources, cfg)
+            reports[cell].demos, reports[cell].status = len(p.selected), "built"
+            active.discard(cell)
+        elif p.exhausted or _hopeless(outcomes):
+            reports[cell].demos = p.kept
+            reports[cell].status = "gave up" if _hopeless(outcomes) else "exhausted"
+            active.discard(cell)
+        else:
+            todo += [CandidateKey(cell[0], cell[1], j) for j in p.todo]
+    return todo
 
 
 def _count(report: StemReport, outcomes: dict[int, dict]) -> None:

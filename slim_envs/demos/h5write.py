@@ -8,7 +8,6 @@ demos in the same order give the same bytes, however many runs or workers produc
 """
 from __future__ import annotations
 
-import io
 import os
 from pathlib import Path
 from typing import Callable, Iterable
@@ -90,8 +89,3 @@ def build_task_file(path: Path, sources: Iterable[DemoSource], env_args: str) ->
         os.fsync(f.fileno())
     os.replace(tmp, path)
     return count
-
-
-def open_image(data: bytes) -> h5py.File:
-    """Open an in-memory file image read-only (for tests and checks)."""
-    return h5py.File(io.BytesIO(data), "r")

@@ -11,7 +11,7 @@ One HDF5 file per (task, condition): ``<task>.hdf5`` for nominal, ``<task>.<cond
         states             (T, N)  float64  mj_getState(mjSTATE_INTEGRATION) taken with obs_t
         rewards            (T,)    float32  score increase caused by a_t (robomimic convention)
         dones              (T,)    uint8    1 on the last step
-        attrs: DEMO_ATTRS
+        attrs: DEMO_ATTRS (+ RERENDER_ATTRS on demos made by ``demos rerender``)
 
 The observation after the last action is NOT stored (T obs/action pairs per demo); its state digest is
 the ``final_state_digest`` attribute, which ``demos verify`` checks.
@@ -26,10 +26,11 @@ FORMAT_VERSION = 1
 SUFFIX = ".hdf5"
 VIEWS = ("workspace_rgb", "wrist_rgb")
 
-# MuJoCo state stored per step. INTEGRATION is everything mj_step reads (time, qpos, qvel, act, the
-# solver's warm start, controls and applied forces, mocap, userdata, plugin state): setting it and
-# stepping reproduces the next state bit for bit. The controller's target pose lives in Python, so an
-# exact replay starts from the seeded reset (verify does that) rather than from a mid-episode state.
+# MuJoCo state stored per step. INTEGRATION is MuJoCo's "everything mj_step reads": the full physics state
+# (time, qpos, qvel, act, plugin state), the user inputs (ctrl, applied forces, mocap, equality activations,
+# userdata) and the solver's warm start, so setting it and stepping reproduces the next state bit for bit.
+# The controller's target pose lives in Python, so an exact replay starts from the seeded reset (verify
+# does that) rather than from a mid-episode state.
 STATE_SPEC_NAME = "mjSTATE_INTEGRATION"
 
 # Images: one frame per chunk (random access to a frame decompresses one frame), gzip level 4. Measured on

@@ -29,8 +29,20 @@ from slim_envs.demos.record import DemoArrays
 from slim_envs.demos.staging import StemStore
 from slim_envs.demos.state_map import StateMap
 from slim_envs.demos.views import OverlapCounter, body_names, render_views, seeded_base_state, set_state
+from slim_envs.evaluation.runner import _check_run_identity
 
 COPIED = ("actions", "obs/proprio", "rewards", "dones")
+
+
+@dataclasses.dataclass(frozen=True)
+class RerenderSettings:
+    image_size: int | None     # None: each source file's own
+    render_mode: str
+
+    def run_identity(self) -> dict:
+        """What must match for staged demos of an interrupted rerender to be reused."""
+        return {"kind": "slim-bench demos rerender", "format_version": layout.FORMAT_VERSION,
+                "image_size": self.image_size, "render_mode": self.render_mode}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -96,48 +108,53 @@ def run(job: RerenderJob) -> tuple[dict, bytes]:
 
 def rerender(source_dir: str, condition: str, out_dir: str, *, workers: int = 1, backend: str = "local",
              image_size: int | None = None, render_mode: str = "fast", show_progress: bool = True) -> list[dict]:
-    """Rerender every task file of ``source_dir``; returns one summary per output file."""
+    """Rerender every task file of ``source_dir`` into ``out_dir``; returns one summary per output file."""
     from slim_envs.conditions import available_conditions
     protocol.check_name("condition", condition, available_conditions())
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    summaries = []
+    plans = []
     for path in demo_files(Path(source_dir)):
         with open_demo_file(path) as f:
             env_args = json.loads(f["data"].attrs["env_args"])
             demos = layout.sorted_demo_names(f["data"].keys())
-        task = env_args["env_kwargs"]["task"]
-        store = StemStore(out, task, condition)
+        store = StemStore(out, env_args["env_kwargs"]["task"], condition)
         if store.final_path.resolve() == path.resolve():
             raise ValueError(f"{path} already shows {condition}; choose another --out or condition")
-        summaries.append(_rerender_file(path, demos, env_args, store, condition, workers, backend, image_size,
-                                        render_mode, show_progress))
-    return summaries
+        plans.append((path, demos, env_args, store))
+    out.mkdir(parents=True, exist_ok=True)
+    settings = RerenderSettings(image_size, render_mode)
+    _check_run_identity(out, settings)
+    return [_rerender_file(path, demos, env_args, store, condition, settings, workers, backend, show_progress)
+            for path, demos, env_args, store in plans]
 
 
-def _rerender_file(path, demos, env_args, store, condition, workers, backend, image_size, render_mode,
-                   show_progress) -> dict:
+def _rerender_file(path: Path, demos: list[str], env_args: dict, store: StemStore, condition: str,
+                   settings: RerenderSettings, workers: int, backend: str, show_progress: bool) -> dict:
+    """Stage every demo not staged yet (resumable, in parallel), then build the file in demo order."""
     from tqdm import tqdm
     store.prepare()
-    done = {j: r for j, r in store.outcomes().items() if store.staged_path(j).exists()}
     if store.final_path.exists() and _rendered_count(store.final_path) == len(demos):
         return {"file": store.final_path.name, "demos": len(demos), "interpenetration_steps": None, "skipped": True}
+    # The attempts log's "candidate" is the output demo index here (every demo is kept).
+    done = {j: r for j, r in store.outcomes().items() if store.staged_path(j).exists()}
     jobs = [RerenderJob(str(path), name, i) for i, name in enumerate(demos) if i not in done]
     bar = tqdm(total=len(demos), initial=len(done), unit="demo", desc=f"rerender {store.stem}",
                disable=not show_progress, dynamic_ncols=True, file=sys.stderr)
-    for record, image in execute(init, (condition, image_size, render_mode), run, jobs, workers=workers,
-                                 backend=backend):
-        store.commit(record, image)
-        done[int(record["candidate"])] = record
-        bar.update(1)
-    bar.close()
+    try:
+        for record, image in execute(init, (condition, settings.image_size, settings.render_mode), run, jobs,
+                                     workers=workers, backend=backend):
+            store.commit(record, image)
+            done[int(record["candidate"])] = record
+            bar.update(1)
+    finally:
+        bar.close()
     sources = [staged_source(store.staged_path(i)) for i in range(len(demos))]
     f, group = sources[0]()
     with f:
         state_size, size = int(group["states"].shape[1]), int(group.attrs["image_size"])
-    args = layout.env_args(store.task, condition, size, render_mode, state_size,
-                           physics_condition=env_args.get("physics_condition", env_args["env_kwargs"]["condition"]),
-                           rerendered_from=path.name)
+    physics = env_args.get("physics_condition", env_args["env_kwargs"]["condition"])
+    args = layout.env_args(store.task, condition, size, settings.render_mode, state_size,
+                           physics_condition=physics, rerendered_from=path.name)
     build_task_file(store.final_path, sources, args)
     store.clear_staged()
     return {"file": store.final_path.name, "demos": len(demos), "skipped": False,

@@ -24,8 +24,8 @@ def run(key: CandidateKey) -> tuple[dict, bytes | None]:
     from slim_envs.experts import ExpertPolicy
     envs = _WORKER["envs"]
     cell = (key.task, key.condition)
-    if cell not in envs:
-        envs[cell] = make(key.task, key.condition, key.index, image_size=_WORKER["image_size"],
+    if cell not in envs:   # built for candidate 0 whichever comes first: the scene never depends on order
+        envs[cell] = make(key.task, key.condition, 0, image_size=_WORKER["image_size"],
                           render_mode=_WORKER["render_mode"], demo=True)
     if _WORKER["policy"] is None:
         _WORKER["policy"] = ExpertPolicy()

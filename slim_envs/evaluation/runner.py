@@ -60,6 +60,16 @@ def _worker_init(cfg: EvalConfig) -> None:
     _WORKER.update(cfg=cfg, envs={}, policy=None)
 
 
+def _worker_close() -> None:
+    """Release the in-process worker's policy (a connection, threads) and environments."""
+    policy = _WORKER.get("policy")
+    if policy is not None:
+        policy.close()
+    for env in _WORKER.get("envs", {}).values():
+        env.close()
+    _WORKER.clear()
+
+
 def _worker_policy():
     from slim_envs.policies.spec import load_policy
     if _WORKER["policy"] is None:
@@ -163,6 +173,10 @@ def run_eval(cfg: EvalConfig, *, show_progress: bool = True) -> dict:
         tmp.write_text("".join(json.dumps(r) + "\n" for r in kept))
         os.replace(tmp, episodes_path)
 
+    # Ask the policy for its metadata before the episodes: a policy that cannot load fails here, once,
+    # and a one-client-at-a-time server is not kept waiting behind the episodes' own connection.
+    from slim_envs.policies.spec import load_policy
+    policy_meta = _policy_metadata(cfg.policy, load_policy)
     bar = _progress_bar(len(wanted), len(done), show_progress)
     start = time.perf_counter()
     with open(episodes_path, "a") as log:
@@ -179,7 +193,7 @@ def run_eval(cfg: EvalConfig, *, show_progress: bool = True) -> dict:
     bar.close()
     elapsed = time.perf_counter() - start
     records = sort_records(list(done.values()))
-    results = build_results(cfg, records)
+    results = build_results(cfg, records, policy_meta)
     results["run"] = {"workers": cfg.workers, "episodes_run_now": len(todo), "wall_time_s": round(elapsed, 2)}
     _write_json_atomic(out / "results.json", results)
     (out / "results.md").write_text(markdown_table(results["aggregate"]) + "\n")
@@ -202,8 +216,11 @@ def _execute(cfg: EvalConfig, todo: list[EpisodeKey]):
         yield from run_on_ray(cfg, todo)
     elif cfg.workers <= 1:
         _worker_init(cfg)
-        for key in todo:
-            yield _worker_run(key)
+        try:
+            for key in todo:
+                yield _worker_run(key)
+        finally:
+            _worker_close()
     else:
         ctx = multiprocessing.get_context("spawn")   # fresh interpreters: no inherited GL or RNG state
         with concurrent.futures.ProcessPoolExecutor(cfg.workers, mp_context=ctx, initializer=_worker_init,
@@ -213,26 +230,29 @@ def _execute(cfg: EvalConfig, todo: list[EpisodeKey]):
                 yield fut.result()
 
 
-def build_results(cfg: EvalConfig, records: list[dict]) -> dict:
-    from slim_envs.policies.spec import load_policy
+def build_results(cfg: EvalConfig, records: list[dict], policy_meta: dict) -> dict:
     return {
         "protocol": protocol_block(cfg.tasks, cfg.conditions, cfg.trials, replan=cfg.replan,
                                    render_mode=cfg.render_mode, image_size=cfg.image_size),
-        "policy": _policy_metadata(cfg.policy, load_policy),
+        "policy": policy_meta,
         "per_episode": records,
         "aggregate": aggregate(records),
     }
 
 
 def _policy_metadata(spec: str, load_policy) -> dict:
-    meta = {"spec": spec}
+    """The policy's self-description for results.json; a spec that cannot load is an error here."""
     try:
         policy = load_policy(spec)
+    except Exception as exc:   # noqa: BLE001 - any failure to build the policy ends the run, clearly
+        raise RuntimeError(f"could not load policy {spec!r}: {exc}") from exc
+    meta = {"spec": spec}
+    try:
         meta.update(policy.metadata())
-        meta["uses_privileged"] = bool(getattr(policy, "uses_privileged", False))
-        policy.close()
-    except Exception as exc:   # noqa: BLE001 - metadata is best effort; the episodes already record errors
+    except Exception as exc:   # noqa: BLE001 - metadata is best effort (a remote server may be down)
         meta["metadata_error"] = f"{type(exc).__name__}: {exc}"
+    meta["uses_privileged"] = bool(getattr(policy, "uses_privileged", False))
+    policy.close()
     return meta
 
 

@@ -168,7 +168,8 @@ class BlockStackExpert(ScriptedExpert):
         def place(o):
             """The final descent by PRE_PLACE_GAP - PLACE_GAP, from the block's offset measured again when it
             starts (the arm is still there, so this also takes out any slip of the grip in the carry)."""
-            offset = hold(o, "final_grip", lambda oo: np.asarray(oo["privileged"][f"{block}_pos"], float) - self.tcp(oo)[0])
+            offset = hold(o, "final_grip",
+                          lambda oo: np.asarray(oo["privileged"][f"{block}_pos"], float) - self.tcp(oo)[0])
             spot, quat = placement(o)
             return spot + np.array([0.0, 0.0, size + PLACE_GAP]) - offset, quat
 
@@ -198,8 +199,8 @@ class BlockStackExpert(ScriptedExpert):
                   reached(above(grasp_pose, approach_z), APPROACH_TOL), max_steps=120),
             Phase(f"descend_{block}", grasp_pose, PRESHAPE, reached(grasp_pose, GRASP_TOL),
                   max_steps=60, speed=DESCEND_SPEED),
-            Phase(f"preclose_{block}", grasped, PRECLOSE, lambda o, e: e.gripper_settled(o, min_steps=PRECLOSE_MIN_STEPS),
-                  max_steps=20),
+            Phase(f"preclose_{block}", grasped, PRECLOSE,
+                  lambda o, e: e.gripper_settled(o, min_steps=PRECLOSE_MIN_STEPS), max_steps=20),
             Phase(f"close_{block}", grasped, CLOSE, lambda o, e: e.gripper_settled(o, min_steps=CLOSE_MIN_STEPS),
                   max_steps=40),
             Phase(f"lift_{block}", above(grasped, CARRY_Z), CLOSE, lambda o, e: e.tcp(o)[0][2] > CARRY_Z - HEIGHT_TOL,
@@ -209,6 +210,6 @@ class BlockStackExpert(ScriptedExpert):
             Phase(f"place_{block}", place, CLOSE, steady("seated", seated), max_steps=60, speed=PLACE_SPEED),
             Phase(f"release_{block}", released, OPEN, lambda o, e: e.gripper_closure(o) < RELEASED_CLOSURE,
                   max_steps=20),
-            Phase(f"retreat_{block}", above(released, CARRY_Z), OPEN, lambda o, e: e.tcp(o)[0][2] > CARRY_Z - HEIGHT_TOL,
-                  max_steps=60, speed=RETREAT_SPEED),
+            Phase(f"retreat_{block}", above(released, CARRY_Z), OPEN,
+                  lambda o, e: e.tcp(o)[0][2] > CARRY_Z - HEIGHT_TOL, max_steps=60, speed=RETREAT_SPEED),
         ]

@@ -1,4 +1,8 @@
-"""Scripted expert for ``carrot_in_bowl``: approach, descend, grasp, lift, carry, lower, release, retreat.
+"""Scripted expert for ``carrot_in_bowl``: approach, descend, grasp, lift, carry, lower, release, retreat, open.
+
+The carrot is pinched across its axis near its thick crown end, carried so that its centre (not the tool
+centre) comes over the bowl, lowered until it hangs ~1.5 cm above the bowl floor and let go with the fingers
+opened only part way (fully open, they catch on the bowl wall); the hand opens fully once clear of the bowl.
 
 Reads ``privileged``: carrot_pos, carrot_quat (long axis = body +x, crown at -x), bowl_pos.
 """
@@ -71,7 +75,8 @@ class CarrotInBowlExpert(ScriptedExpert):
             # middle, and a root released off-centre ends with one end on the rim. The offset is frozen at
             # the start of the carry so a carrot swinging in the grasp does not shake the target.
             p = o["privileged"]
-            offset = hold(o, "tcp_from_carrot", lambda oo: self.tcp(oo)[0] - np.asarray(oo["privileged"]["carrot_pos"], float))
+            offset = hold(o, "tcp_from_carrot",
+                          lambda oo: self.tcp(oo)[0] - np.asarray(oo["privileged"]["carrot_pos"], float))
             point = np.asarray(p["bowl_pos"], float) + drop_jitter + offset * np.array([1, 1, 0])
             return np.array([point[0], point[1], CARRY_Z]), grasp_quat(o)
 

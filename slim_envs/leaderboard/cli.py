@@ -46,9 +46,16 @@ def cmd_submit(args) -> int:
     sub = validate_results(results, results_dir, allow_partial=args.allow_partial)
     policy = results["policy"]
     name = args.name or str(policy.get("name") or policy.get("spec") or "unnamed")
+    from slim_envs.leaderboard.storage import DuplicateSubmission
     with _database(args) as engine:
-        entry_id = insert_submission(engine, sub, name=name, notes=args.notes or "",
-                                     model_size_m=args.model_size_m, latency_ms=args.latency_ms)
+        try:
+            entry_id = insert_submission(engine, sub, name=name, notes=args.notes or "",
+                                         model_size_m=args.model_size_m, latency_ms=args.latency_ms)
+        except DuplicateSubmission as exc:
+            if not args.if_new:
+                raise
+            print(f"not stored: {exc}")
+            return 0
     s = summarize({(r["task"], r["condition"], r["trial"]): r["score"] for r in sub.episodes}, sub.grid)
     print(f"stored entry {entry_id} {name!r}: overall progress {s.overall:.1f} "
           f"[95% CI {s.overall_ci[0]:.1f}, {s.overall_ci[1]:.1f}] over {len(sub.episodes)} episodes"
@@ -111,6 +118,8 @@ def add_leaderboard_parser(subparsers) -> None:
     s.add_argument("--notes", default="", help="free text shown with the entry")
     s.add_argument("--model-size-m", type=_non_negative, help="model size, millions of parameters")
     s.add_argument("--latency-ms", type=_non_negative, help="policy latency per call, milliseconds")
+    s.add_argument("--if-new", action="store_true",
+                   help="an identical entry already on the board is not an error (for scripted re-runs)")
     s.add_argument("--allow-partial", action="store_true",
                    help="accept a sub-grid of the protocol (or off-protocol images); shown apart, not ranked")
     s.set_defaults(func=cmd_submit)

@@ -66,6 +66,10 @@ def open_db(url: str | None = None) -> sa.Engine:
     engine = make_engine(url)
     try:
         with_retry(lambda: upgrade(engine))
+        if url is None and not os.environ.get("SLIM_LEADERBOARD_DB"):
+            # The default board of a fresh clone starts from the committed reference entries.
+            from slim_envs.leaderboard.references import seed_references
+            seed_references(engine)
     except BaseException:
         engine.dispose()
         raise

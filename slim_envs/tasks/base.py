@@ -95,9 +95,18 @@ class TableTask(composer.Task):
 
     def add_object(self, name: str, entity: composer.Entity, free: bool = True) -> composer.Entity:
         frame = self.arena.add_free_entity(entity) if free else self.arena.attach(entity)
+        if free:
+            frame.pos = self._default_free_position()
         self._frames[id(entity)] = frame
         (self.task_objects if free else self.static_objects)[name] = entity
         return entity
+
+    def _default_free_position(self) -> tuple[float, float, float]:
+        """qpos0 of the next free body: apart from all others, off the table. A reset puts every free body
+        at its qpos0 before the layout places it, and bodies piled up at the origin overflow the contact
+        buffer (mjWARN_CNSTRFULL)."""
+        k = len(self._frames)
+        return (-3.0 - 0.4 * k, 3.0, 0.5)
 
     @property
     def all_objects(self) -> dict[str, composer.Entity]:
@@ -108,6 +117,7 @@ class TableTask(composer.Task):
     def attach_free(self, entity: composer.Entity):
         """Add a free-moving entity that is not a task object (e.g. a distractor); returns its frame."""
         frame = self.arena.add_free_entity(entity)
+        frame.pos = self._default_free_position()
         self._frames[id(entity)] = frame
         return frame
 

@@ -29,7 +29,8 @@ Success (milestones, latched over the episode; "A rests on B" is defined below):
         another, one edge on the table, fails this and the height test);
       - A's bottom is at B's top: the height of A's centre above B's is one block size within
         HEIGHT_TOLERANCE;
-      - A is centred on B: their centres are at most CENTER_TOLERANCE apart horizontally (see there);
+      - A is centred on B: their centres are at most CENTER_TOLERANCE (a third of the edge; why: see
+        there) apart horizontally;
       - A and B are at rest (linear speed below REST_SPEED).
 """
 from __future__ import annotations
@@ -74,7 +75,7 @@ class BlockStack(TableTask):
     INFO = TaskInfo(
         id="block_stack",
         instruction="stack the red block on the blue block, then the green block on top",
-        horizon=600,   # ~2x the expert's median episode (~285 steps)
+        horizon=600,   # ~2x the expert's median episode (282 steps over trials 0-29)
         milestones=(Milestone("red_on_blue", 0.5, hold_steps=REST_STEPS),
                     Milestone("stack_complete", 1.0, hold_steps=REST_STEPS)),
     )

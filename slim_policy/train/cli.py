@@ -35,6 +35,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--device", default=None, help="cpu | cuda (default: cuda when available)")
     p.add_argument("--keep", type=int, default=3, help="newest checkpoints to keep (default 3)")
     p.add_argument("--threads", type=int, default=None, help="torch intra-op threads (default: torch's)")
+    p.add_argument("--no-plots", action="store_true", help="skip loss.png / diagnostics.png")
     p.add_argument("--lang-cache", default=None, help="on-disk language-embedding cache directory")
     p.add_argument("--language-path", default=None, help="local T5-small directory (paper preset)")
 
@@ -44,7 +45,7 @@ def options_from_args(args: argparse.Namespace) -> TrainOptions:
                         steps=args.steps, epochs=args.epochs, batch_size=args.batch_size, seed=args.seed,
                         workers=args.workers, ema=not args.no_ema, overrides=tuple(args.overrides),
                         device=args.device, keep=args.keep, lang_cache=args.lang_cache,
-                        language_path=args.language_path)
+                        language_path=args.language_path, plots=not args.no_plots)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -48,10 +48,6 @@ from slim_policy.train.state import Position, latest_training_checkpoint, load_t
 
 METRICS, STATS = "metrics.jsonl", "norm_stats.json"
 PLOT_EVERY_S = 300.0   # figures are redrawn at a checkpoint at most this often (and always at the end)
-# Parameters no objective of the stage reads: frozen, so every process (and the single-process reference)
-# skips them identically, and DDP needs no unused-parameter search. mask_token is DINOv2's masked-image
-# token, kept only so real checkpoints load; the future-latent head serves the Stage-1 FDM only.
-UNUSED = {1: ("vision.mask_token",), 2: ("vision.mask_token", "future_head.")}
 StepHook = Callable[[int, dict[str, Any]], None]
 
 
@@ -68,10 +64,32 @@ class StageObjective(nn.Module):
         return stage2_loss(self.model, batch, None)
 
 
-def freeze_unused(model: SlimModel, stage: int) -> None:
+def unused_parameters(cfg: SlimConfig, stage: int) -> set[str]:
+    """Names of the parameters the stage's loss never reaches, found by one forward/backward of a model
+    on the `meta` device (shapes only: no memory, no compute, no random numbers drawn). Examples:
+    DINOv2's mask_token (kept so real checkpoints load), and in Stage 2 the future-latent head and the
+    observation stream after the last joint attention (no action row reads them)."""
+    with torch.device("meta"):
+        model = SlimModel(cfg)
+        b, s, v = 2, cfg.vision.image_size, cfg.vision.num_views
+        batch = Batch(images=torch.empty(b, v, 3, s, s), proprio=torch.empty(b, cfg.proprio_dim),
+                      actions=torch.empty(b, cfg.horizon, cfg.action_dim), lang=torch.empty(b, 2, cfg.language.dim),
+                      lang_mask=torch.ones(b, 2, dtype=torch.bool), future_images=torch.empty(b, v, 3, s, s),
+                      action_mask=torch.ones(b, cfg.horizon, dtype=torch.bool), tau=torch.empty(b),
+                      noise=torch.empty(b, cfg.horizon, cfg.action_dim))
+        ema = EmaEncoder(model.vision, cfg.ema_momentum) if stage == 1 else None
+        StageObjective(model, stage)(batch, ema)["loss"].backward()
+    return {n for n, p in model.named_parameters() if p.grad is None}
+
+
+def freeze_unused(model: SlimModel, stage: int) -> list[str]:
+    """Freeze what the stage never trains: every process (and the single-process reference) then skips the
+    same parameters, and DDP needs no per-step unused-parameter search."""
+    unused = unused_parameters(model.cfg, stage)
     for name, p in model.named_parameters():
-        if name.startswith(UNUSED[stage]):
+        if name in unused:
             p.requires_grad_(False)
+    return sorted(unused)
 
 
 def flow_draws(cfg: SlimConfig, seed: int, step: int, global_batch: int, lo: int, hi: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -168,8 +186,8 @@ def _train(opts: TrainOptions, d: ddp.Dist, stop: threading.Event, on_step: Step
         raise ValueError(f"{opts.data} has {len(dataset)} windows, fewer than one batch of {batch_size}")
     total = _total_steps(opts, train_cfg, per_epoch)
     schedule = train_cfg.stage(opts.stage)
-    ident = identity(opts, model_cfg, train_cfg, batch_size, total)
-    extra = {"windows": len(dataset), "batches_per_epoch": per_epoch, "world_size": d.world}
+    ident = identity(opts, model_cfg, train_cfg, batch_size, total, len(dataset))
+    extra = {"batches_per_epoch": per_epoch, "world_size": d.world, "files": [str(f) for f in dataset.files]}
     if d.main:
         check_or_write_run(run, ident, extra, write=True)
     ddp.barrier(d)
@@ -178,12 +196,15 @@ def _train(opts: TrainOptions, d: ddp.Dist, stop: threading.Event, on_step: Step
     stats = _load_or_fit_stats(run, dataset, d)
 
     model = build_model(model_cfg, device=d.device, seed=opts.seed).train()
-    init_dir = load_init(model, opts.init) if opts.init else None
-    freeze_unused(model, opts.stage)
+    resumed = latest_training_checkpoint(run)
+    # On a resume the checkpoint holds the weights; --init is read on the first start only.
+    init_dir = resolve_checkpoint(opts.init) if opts.init else None
+    if init_dir is not None and resumed is None:
+        load_init(model, opts.init)
+    frozen = freeze_unused(model, opts.stage)
     ema = EmaEncoder(model.vision, model_cfg.ema_momentum) if opts.stage == 1 and opts.ema else None
     optimizer = build_optimizer(model, train_cfg)
     pos = Position()
-    resumed = latest_training_checkpoint(run)
     if resumed is not None:
         pos = load_training_state(resumed, model, optimizer, ema)
     metrics_path = run / METRICS
@@ -200,7 +221,7 @@ def _train(opts: TrainOptions, d: ddp.Dist, stop: threading.Event, on_step: Step
     lo, hi = d.rank * local, (d.rank + 1) * local
     amp = torch.autocast(d.device.type, dtype=torch.bfloat16, enabled=train_cfg.precision == "bf16")
     meta = {"stage": opts.stage, "run": str(run), "train_config": train_cfg.name, "init": str(init_dir) if init_dir else None,
-            "ema": ema is not None}
+            "ema": ema is not None, "frozen": frozen}
     saved, started, first_step, plotted = None, time.perf_counter(), pos.step, time.perf_counter()
     log = open(metrics_path, "a") if d.main else None
     bar = tqdm(total=total, initial=pos.step, disable=not d.main, desc=f"stage {opts.stage}", dynamic_ncols=True)
@@ -247,7 +268,7 @@ def _train(opts: TrainOptions, d: ddp.Dist, stop: threading.Event, on_step: Step
                 if pos.step % train_cfg.save_every == 0 or last:
                     if d.main:
                         saved = save_training_checkpoint(run, model, stats, optimizer, pos, ema, meta, opts.keep)
-                        if last or time.perf_counter() - plotted > PLOT_EVERY_S:
+                        if opts.plots and (last or time.perf_counter() - plotted > PLOT_EVERY_S):
                             write_plots(run, read_metrics(metrics_path))
                             plotted = time.perf_counter()
                     ddp.barrier(d)

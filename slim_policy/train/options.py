@@ -38,6 +38,7 @@ class TrainOptions:
     keep: int = 3                     # checkpoints kept (newest)
     lang_cache: str | None = None     # on-disk language-embedding cache dir
     language_path: str | None = None  # local T5-small dir for the paper preset
+    plots: bool = True                # write loss.png / diagnostics.png (at the end and every few minutes)
 
     def __post_init__(self) -> None:
         if self.stage not in (1, 2):
@@ -94,10 +95,10 @@ def resolve_configs(opts: TrainOptions) -> tuple[SlimConfig, TrainConfig]:
 
 
 def identity(opts: TrainOptions, model_cfg: SlimConfig, train_cfg: TrainConfig, batch_size: int,
-             total_steps: int) -> dict[str, Any]:
+             total_steps: int, windows: int) -> dict[str, Any]:
     """Everything that decides the trajectory; a re-run of the same command must reproduce it to resume.
     Worker count, device, checkpoint retention and caches are left out: they do not change the result."""
-    return {"stage": opts.stage, "data": str(Path(opts.data).resolve()),
+    return {"stage": opts.stage, "data": str(Path(opts.data).resolve()), "windows": windows,
             "init": str(Path(opts.init).resolve()) if opts.init else None,
             "ablation": "stage2_only" if opts.stage == 2 and not opts.init else (
                 "no_ema" if opts.stage == 1 and not opts.ema else None),

@@ -53,7 +53,7 @@ def write_plots(run: Path, metrics: list[dict]) -> list[Path]:
     ax_lr.set_ylabel("learning rate")
     ax_lr.set_xlabel("optimiser step")
     ax_lr.legend(fontsize=7, ncol=3)
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.1, right=0.97, top=0.95, bottom=0.08, hspace=0.08)   # tight_layout: 2x slower
     fig.savefig(run / LOSS_PNG, dpi=110)
     plt.close(fig)
     written.append(run / LOSS_PNG)
@@ -66,7 +66,7 @@ def write_plots(run: Path, metrics: list[dict]) -> list[Path]:
             ax.set_title(label)
             ax.set_xlabel("optimiser step")
         fig.suptitle(f"{run.name}: future-latent collapse diagnostics")
-        fig.tight_layout()
+        fig.subplots_adjust(left=0.04, right=0.99, top=0.8, bottom=0.16, wspace=0.3)
         fig.savefig(run / DIAG_PNG, dpi=110)
         plt.close(fig)
         written.append(run / DIAG_PNG)

@@ -1,0 +1,77 @@
+"""Training throughput of a preset on this machine: optimiser steps/s of Stage 1 and Stage 2, measured
+through the real trainer (data loading, bf16 autocast, AdamW, EMA, metrics), and what fits in a budget.
+
+    MUJOCO_GL=egl PYTHONPATH=. .venv/bin/python benchmarks/bench_train.py                 # tiny, batch 32
+    ... benchmarks/bench_train.py --data demos/ --batch-size 32 --steps 30 --threads 2 --workers 1
+
+Without --data it generates 2 carrot_in_bowl demos at 64 px into a temporary directory. The first
+``--warmup`` steps of each stage are excluded (allocator and cache warm-up). Figures depend on the load:
+the load average is printed next to them.
+"""
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import json
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import torch
+
+from slim_policy.train.loop import train
+from slim_policy.train.options import TrainOptions
+
+
+def _demos(base: Path) -> Path:
+    from slim_envs.cli import main
+
+    out = base / "demos"
+    with contextlib.redirect_stdout(io.StringIO()):
+        if main(["demos", "--tasks", "carrot_in_bowl", "--per-task", "2", "--image-size", "64", "--out", str(out),
+                 "--quiet"]):
+            raise SystemExit("slim-envs demos failed")
+    return out
+
+
+def measure(stage: int, args: argparse.Namespace, data: Path, base: Path, init: str | None) -> dict:
+    stamps: list[float] = []
+    opts = TrainOptions(stage=stage, config=args.config, data=str(data), out=str(base / f"stage{stage}"),
+                        steps=args.warmup + args.steps, batch_size=args.batch_size, workers=args.workers,
+                        overrides=tuple(args.set), init=init, plots=False, device=args.device)
+    train(opts, on_step=lambda step, record: stamps.append(time.perf_counter()))
+    timed = stamps[args.warmup:]
+    steps_per_s = (len(timed) - 1) / (timed[-1] - timed[0])
+    batch = args.batch_size
+    return {"stage": stage, "steps_per_s": round(steps_per_s, 3), "samples_per_s": round(steps_per_s * batch, 1),
+            "steps_in_budget": int(steps_per_s * args.budget_h * 3600)}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--config", default="tiny")
+    p.add_argument("--data", default=None, help="demo directory (default: generate 2 demos at 64 px)")
+    p.add_argument("--batch-size", type=int, default=32)
+    p.add_argument("--steps", type=int, default=20, help="timed steps per stage")
+    p.add_argument("--warmup", type=int, default=3)
+    p.add_argument("--threads", type=int, default=torch.get_num_threads())
+    p.add_argument("--workers", type=int, default=0)
+    p.add_argument("--device", default=None)
+    p.add_argument("--budget-h", type=float, default=3.0, help="hours to convert steps/s into steps")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config override")
+    args = p.parse_args()
+    torch.set_num_threads(args.threads)
+    with tempfile.TemporaryDirectory(prefix="bench-train-") as tmp:
+        base = Path(tmp)
+        data = Path(args.data) if args.data else _demos(base)
+        s1 = measure(1, args, data, base, None)
+        s2 = measure(2, args, data, base, str(base / "stage1"))
+    print(json.dumps({"config": args.config, "batch_size": args.batch_size, "threads": args.threads,
+                      "workers": args.workers, "overrides": args.set, "load_average": os.getloadavg(),
+                      "stage1": s1, "stage2": s2}, indent=2))
+
+
+if __name__ == "__main__":
+    main()

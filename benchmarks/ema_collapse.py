@@ -1,0 +1,87 @@
+"""Stage 1 with and without the EMA target encoder: do the future latents collapse without it?
+
+Trains the same Stage-1 run twice (same data, seed, batches and flow noise), once with the paper's EMA
+target (momentum from the config, 0.999) and once with ``--no-ema`` (the FDM target is the online
+encoder's own stop-gradient output), then prints the paper's diagnostics on the online encoder's future
+latents, averaged over the last ``--tail`` logged evaluations, next to the paper's figures.
+
+    MUJOCO_GL=egl PYTHONPATH=. .venv/bin/python benchmarks/ema_collapse.py                  # defaults below
+    ... benchmarks/ema_collapse.py --data demos/ --steps 600 --batch-size 16 --out runs/ema_collapse
+
+Without --data it generates 2 carrot_in_bowl demos at 64 px. Defaults: tiny preset at 32 px, batch 16,
+300 steps, warmup 20, diagnostics every 10 steps; about 4 minutes on a loaded 2-core CPU.
+"""
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import json
+import tempfile
+from pathlib import Path
+
+import torch
+
+from slim_policy.train.loop import train
+from slim_policy.train.options import TrainOptions
+from slim_policy.train.plots import read_metrics
+
+KEYS = ("effective_rank", "top1_energy", "top5_energy", "token_cosine", "future_mse")
+PAPER = {"ema": (61.28, 0.097, 0.362, 0.071, 0.245), "no_ema": (13.95, 0.395, 0.674, 0.352, 0.166)}
+
+
+def _demos(base: Path) -> Path:
+    from slim_envs.cli import main
+
+    out = base / "demos"
+    with contextlib.redirect_stdout(io.StringIO()):
+        if main(["demos", "--tasks", "carrot_in_bowl", "--per-task", "2", "--image-size", "64", "--out", str(out),
+                 "--quiet"]):
+            raise SystemExit("slim-envs demos failed")
+    return out
+
+
+def run_one(args: argparse.Namespace, data: Path, out: Path, ema: bool) -> dict[str, float]:
+    overrides = (f"vision.image_size={args.image_size}", f"train.stage1.warmup_steps={args.warmup}",
+                 f"train.diag_every={args.diag_every}", *args.set)
+    opts = TrainOptions(stage=1, config=args.config, data=str(data), out=str(out / ("ema" if ema else "no_ema")),
+                        steps=args.steps, batch_size=args.batch_size, seed=args.seed, ema=ema,
+                        overrides=overrides, workers=args.workers, plots=True)
+    train(opts)
+    diag = [m["diagnostics"] for m in read_metrics(Path(opts.out) / "metrics.jsonl") if "diagnostics" in m]
+    tail = diag[-args.tail:]
+    return {k: sum(d[k] for d in tail) / len(tail) for k in KEYS}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--config", default="tiny")
+    p.add_argument("--data", default=None, help="demo directory (default: generate 2 demos at 64 px)")
+    p.add_argument("--out", default=None, help="keep the two runs here (default: a temporary directory)")
+    p.add_argument("--steps", type=int, default=300)
+    p.add_argument("--batch-size", type=int, default=16)
+    p.add_argument("--image-size", type=int, default=32)
+    p.add_argument("--warmup", type=int, default=20)
+    p.add_argument("--diag-every", type=int, default=10)
+    p.add_argument("--tail", type=int, default=5, help="average the last this-many diagnostics")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--workers", type=int, default=0)
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config override")
+    args = p.parse_args()
+    torch.set_num_threads(args.threads)
+    with contextlib.ExitStack() as stack:
+        base = Path(args.out) if args.out else Path(stack.enter_context(tempfile.TemporaryDirectory()))
+        data = Path(args.data) if args.data else _demos(base)
+        results = {"ema": run_one(args, data, base, True), "no_ema": run_one(args, data, base, False)}
+    print(f"Stage-1 future-latent diagnostics, preset {args.config}, {args.steps} steps, batch {args.batch_size}, "
+          f"{args.image_size} px (mean of the last {args.tail} evaluations)")
+    print(f"{'':<18}{'EMA':>10}{'no EMA':>10}{'paper EMA':>12}{'paper no EMA':>14}")
+    for i, k in enumerate(KEYS):
+        print(f"{k:<18}{results['ema'][k]:>10.3f}{results['no_ema'][k]:>10.3f}"
+              f"{PAPER['ema'][i]:>12.3f}{PAPER['no_ema'][i]:>14.3f}")
+    print(json.dumps(results))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,38 @@
+"""Reference entries committed under ``leaderboard/submissions/<name>/results.json``.
+
+A fresh clone has no database (it is git-ignored), so the default board seeds itself with these entries
+the first time it is opened empty; they go through the same validation as any submission.
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import sqlalchemy as sa
+
+SUBMISSIONS_DIR = Path(__file__).resolve().parents[2] / "leaderboard" / "submissions"
+
+
+def reference_dirs() -> list[Path]:
+    return sorted(p.parent for p in SUBMISSIONS_DIR.glob("*/results.json"))
+
+
+def seed_references(engine: sa.Engine) -> int:
+    """Insert every committed reference entry into an empty board; returns how many were stored."""
+    from slim_envs.leaderboard.schema import submissions
+    from slim_envs.leaderboard.storage import DuplicateSubmission, insert_submission
+    from slim_envs.leaderboard.validate import load_results, validate_results
+    with engine.connect() as conn:
+        if conn.execute(sa.select(sa.func.count()).select_from(submissions)).scalar():
+            return 0
+    stored = 0
+    for folder in reference_dirs():
+        try:
+            results, results_dir = load_results(str(folder))
+            sub = validate_results(results, results_dir)
+            notes = (folder / "NOTES.txt").read_text().strip() if (folder / "NOTES.txt").exists() else ""
+            insert_submission(engine, sub, name=folder.name, notes=notes or "reference entry")
+            stored += 1
+        except (ValueError, DuplicateSubmission) as exc:   # a stale reference must not break the board
+            print(f"leaderboard: reference {folder.name} not loaded: {exc}", file=sys.stderr)
+    return stored

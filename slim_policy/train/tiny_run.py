@@ -1,0 +1,69 @@
+"""The full tiny run: demonstrations of all five tasks, Stage 1, then Stage 2 from it. Resumable.
+
+    MUJOCO_GL=egl PYTHONPATH=. .venv/bin/python -m slim_policy.train.tiny_run --out runs/tiny
+
+does, in order (each phase skips what is already done, so re-running the same command after an
+interruption resumes where it stopped):
+  1. ``slim-envs demos --tasks all --per-task 150 --image-size 64 --out OUT/demos --workers 2``
+  2. ``slim-policy train --stage 1 --config tiny --data OUT/demos --out OUT/stage1 --steps S1``
+  3. ``slim-policy train --stage 2 --config tiny --data OUT/demos --out OUT/stage2 --init OUT/stage1 --steps S2``
+and then prints the evaluation command for the Stage-2 policy.
+
+Default step counts fit about 3 hours on the 2-core development CPU (measured with benchmarks/bench_train.py,
+tiny preset, 64 px, global batch 32, bf16, 1 torch thread, load average ~4-6: Stage 1 ~0.65 steps/s,
+Stage 2 ~1.7 steps/s): Stage 1 1,800 steps (~46 min, ~0.5 epoch of the ~110k windows), Stage 2 12,000
+steps (~2 h, ~3.5 epochs), after ~15-20 min of demo generation. Scale them with --stage1-steps and
+--stage2-steps for another machine; a GPU runs the same commands with --device cuda.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import torch
+
+from slim_policy.train.loop import train
+from slim_policy.train.options import TrainOptions
+
+STAGE1_STEPS, STAGE2_STEPS = 1800, 12000
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--out", required=True, help="root directory: OUT/demos, OUT/stage1, OUT/stage2")
+    p.add_argument("--per-task", type=int, default=150, help="demos per task (default 150, the protocol's)")
+    p.add_argument("--image-size", type=int, default=64, help="demo render size (the tiny preset's input)")
+    p.add_argument("--demo-workers", type=int, default=2)
+    p.add_argument("--stage1-steps", type=int, default=STAGE1_STEPS)
+    p.add_argument("--stage2-steps", type=int, default=STAGE2_STEPS)
+    p.add_argument("--batch-size", type=int, default=None, help="global batch (default: the tiny preset's 32)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=int, default=0, help="DataLoader workers (0 is fastest on 2 cores)")
+    p.add_argument("--threads", type=int, default=1, help="torch threads (1: a second one slows a shared 2-core CPU)")
+    p.add_argument("--device", default=None)
+    args = p.parse_args(argv)
+    from slim_envs.cli import main as envs_main
+
+    out = Path(args.out)
+    demos = out / "demos"
+    code = envs_main(["demos", "--tasks", "all", "--per-task", str(args.per_task), "--image-size",
+                      str(args.image_size), "--out", str(demos), "--workers", str(args.demo_workers)])
+    if code:
+        return code
+    torch.set_num_threads(args.threads)
+    common = dict(config="tiny", data=str(demos), batch_size=args.batch_size, seed=args.seed,
+                  workers=args.workers, device=args.device)
+    for stage, steps, init in ((1, args.stage1_steps, None), (2, args.stage2_steps, str(out / "stage1"))):
+        summary = train(TrainOptions(stage=stage, out=str(out / f"stage{stage}"), steps=steps, init=init, **common))
+        print(json.dumps(summary), flush=True)
+        if summary["interrupted"]:
+            return 130
+    print(f"evaluate: slim-envs eval --policy slim:{out / 'stage2'} --tasks all --conditions all --trials 10 "
+          f"--out {out / 'eval'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
