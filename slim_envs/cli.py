@@ -95,6 +95,16 @@ def cmd_doctor(args) -> int:
     return doctor.main()
 
 
+def cmd_export_usd(args) -> int:
+    from slim_envs.tasks import available_tasks
+    from slim_envs.usd_export import export_usd
+    protocol.check_name("task", args.task, available_tasks())
+    path = export_usd(args.task, args.out, condition=args.condition, trial=args.trial, steps=args.steps,
+                      policy_spec=args.policy)
+    print(f"wrote {path} (package {path.parent / (path.stem + '_usdpkg')})")
+    return 0
+
+
 def cmd_assets(args) -> int:
     from slim_envs.assets_gen.__main__ import main as assets_main
     return assets_main(["--check"] if args.check else [])
@@ -143,6 +153,15 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("doctor", help="which headless GL backend works; versions")
     s.set_defaults(func=cmd_doctor)
+
+    s = sub.add_parser("export-usd", help="export a scene (or --steps of an episode) to USD")
+    s.add_argument("out", help="output .usd/.usda/.usdc path; textures go to OUT_usdpkg/ beside it")
+    s.add_argument("--task", required=True)
+    s.add_argument("--condition", default="nominal")
+    s.add_argument("--trial", type=int, default=0)
+    s.add_argument("--steps", type=int, default=0, help="also animate this many control steps of --policy")
+    s.add_argument("--policy", default="noop", help="policy spec for --steps (default noop)")
+    s.set_defaults(func=cmd_export_usd)
 
     s = sub.add_parser("assets", help="regenerate the generated assets (or --check them against the manifest)")
     s.add_argument("--check", action="store_true")

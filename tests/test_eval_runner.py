@@ -98,3 +98,30 @@ def test_two_workers_give_the_same_episodes_as_one(noop_run, tmp_path):
     _, res = noop_run
     two = run_eval(_cfg(tmp_path, workers=2), show_progress=False)
     assert [_stable(r) for r in two["per_episode"]] == [_stable(r) for r in res["per_episode"]]
+
+
+def test_a_killed_run_resumes_to_the_same_results(noop_run, tmp_path):
+    """SIGKILL a real `slim-envs eval` after its first episode lands, re-run it, compare with a clean run."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    _, clean = noop_run
+    repo = Path(__file__).resolve().parents[1]
+    cmd = [sys.executable, "-m", "slim_envs.cli", "eval", "--policy", "noop", "--tasks", "carrot_in_bowl",
+           "--conditions", "nominal", "--trials", "2", "--out", str(tmp_path), "--quiet"]
+    proc = subprocess.Popen(cmd, cwd=repo, env=dict(os.environ, PYTHONPATH=str(repo)),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    log = tmp_path / "episodes.jsonl"
+    deadline = time.time() + 120
+    while time.time() < deadline and not (log.exists() and log.read_text().count("\n") >= 1):
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(30)
+    assert log.read_text().count("\n") == 1, "the run should have been killed between its two episodes"
+    assert not (tmp_path / "results.json").exists()
+    resumed = run_eval(_cfg(tmp_path), show_progress=False)
+    assert resumed["run"]["episodes_run_now"] == 1
+    assert [_stable(r) for r in resumed["per_episode"]] == [_stable(r) for r in clean["per_episode"]]
+    assert resumed["aggregate"] == clean["aggregate"]

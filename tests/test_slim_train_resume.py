@@ -33,7 +33,7 @@ def _crash_at(step):
 def _interrupt_at(step):
     def hook(s, record):
         if s == step:
-            os.kill(os.getpid(), signal.SIGINT)     # what Ctrl-C does; the loop stops after this step
+            os.kill(os.getpid(), signal.SIGINT)     # what Ctrl-C does
     return hook
 
 
@@ -43,8 +43,9 @@ def test_interrupted_and_resumed_run_matches_straight_run(tmp_path):
     assert straight["step"] == 6 and not straight["interrupted"]
 
     run = tmp_path / "resumed"
-    # 1) SIGINT after step 3: a checkpoint at step 3 (off the save_every grid), clean stop.
-    first = train(sup.options(run, extra=extra), on_step=_interrupt_at(3))
+    # 1) SIGINT during step 3 (the hook runs after step 2's all-reduce; every rank sees the flag at the
+    #    next one): stop after step 3 with a checkpoint off the save_every grid.
+    first = train(sup.options(run, extra=extra), on_step=_interrupt_at(2))
     assert first["interrupted"] and first["step"] == 3
     assert resolve_checkpoint(run).name == "step_00000003"
     # 2) Same command: resumes at 3, then crashes after step 5 with no checkpoint since step 4.

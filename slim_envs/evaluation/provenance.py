@@ -32,6 +32,21 @@ def package_digest() -> str:
     return h.hexdigest()
 
 
+def git_commit() -> str | None:
+    """The checkout's commit (with '+dirty' when files differ from it), when running from a git checkout."""
+    import subprocess
+    root = Path(__file__).resolve().parents[2]
+    try:
+        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=10)
+        if head.returncode != 0:
+            return None
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+                               capture_output=True, text=True, timeout=10).stdout.strip()
+        return head.stdout.strip() + ("+dirty" if dirty else "")
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
 def asset_digest() -> str:
     from slim_envs.assets_gen import assets_digest
     return assets_digest()
@@ -49,7 +64,8 @@ def protocol_block(tasks, conditions, trials: int, *, replan, render_mode: str, 
         "replan": replan,
         "render_mode": render_mode,
         "image_size": image_size,
-        "package": {"name": "slim-bench", "version": _version("slim-bench"), "source_sha256": package_digest()},
+        "package": {"name": "slim-bench", "version": _version("slim-bench"), "source_sha256": package_digest(),
+                    "git_commit": git_commit()},
         "assets_sha256": asset_digest(),
         "versions": {"mujoco": _version("mujoco"), "dm_control": _version("dm-control"), "numpy": _version("numpy"),
                      "python": platform.python_version()},

@@ -177,6 +177,9 @@ def run_eval(cfg: EvalConfig, *, show_progress: bool = True) -> dict:
     # and a one-client-at-a-time server is not kept waiting behind the episodes' own connection.
     from slim_envs.policies.spec import load_policy
     policy_meta = _policy_metadata(cfg.policy, load_policy)
+    # Provenance is taken now, from the code and assets the workers are about to run.
+    proto = protocol_block(cfg.tasks, cfg.conditions, cfg.trials, replan=cfg.replan,
+                           render_mode=cfg.render_mode, image_size=cfg.image_size)
     bar = _progress_bar(len(wanted), len(done), show_progress)
     start = time.perf_counter()
     with open(episodes_path, "a") as log:
@@ -193,7 +196,7 @@ def run_eval(cfg: EvalConfig, *, show_progress: bool = True) -> dict:
     bar.close()
     elapsed = time.perf_counter() - start
     records = sort_records(list(done.values()))
-    results = build_results(cfg, records, policy_meta)
+    results = {"protocol": proto, "policy": policy_meta, "per_episode": records, "aggregate": aggregate(records)}
     results["run"] = {"workers": cfg.workers, "episodes_run_now": len(todo), "wall_time_s": round(elapsed, 2)}
     _write_json_atomic(out / "results.json", results)
     (out / "results.md").write_text(markdown_table(results["aggregate"]) + "\n")
@@ -228,16 +231,6 @@ def _execute(cfg: EvalConfig, todo: list[EpisodeKey]):
             futures = [pool.submit(_worker_run, key) for key in todo]
             for fut in concurrent.futures.as_completed(futures):
                 yield fut.result()
-
-
-def build_results(cfg: EvalConfig, records: list[dict], policy_meta: dict) -> dict:
-    return {
-        "protocol": protocol_block(cfg.tasks, cfg.conditions, cfg.trials, replan=cfg.replan,
-                                   render_mode=cfg.render_mode, image_size=cfg.image_size),
-        "policy": policy_meta,
-        "per_episode": records,
-        "aggregate": aggregate(records),
-    }
 
 
 def _policy_metadata(spec: str, load_policy) -> dict:

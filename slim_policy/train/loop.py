@@ -18,6 +18,7 @@ import math
 import signal
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterator
 
@@ -47,6 +48,7 @@ from slim_policy.train.schedule import set_learning_rates
 from slim_policy.train.state import Position, latest_training_checkpoint, load_training_state, save_training_checkpoint
 
 METRICS, STATS = "metrics.jsonl", "norm_stats.json"
+LOSS_KEYS = ("loss", "idm", "fdm", "policy")
 PLOT_EVERY_S = 300.0   # figures are redrawn at a checkpoint at most this often (and always at the end)
 StepHook = Callable[[int, dict[str, Any]], None]
 
@@ -101,19 +103,23 @@ def flow_draws(cfg: SlimConfig, seed: int, step: int, global_batch: int, lo: int
     return tau[lo:hi], noise[lo:hi]
 
 
-def load_init(model: SlimModel, init: str) -> Path:
+def check_init(init: str, cfg: SlimConfig) -> Path:
+    """The checkpoint directory ``--init`` names (a run dir means its newest); its model config must be ours."""
+    directory = resolve_checkpoint(init)
+    theirs = read_config(directory)
+    if theirs != cfg:
+        ours, other = config_to_dict(cfg), config_to_dict(theirs)
+        diff = sorted(k for k in ours if ours[k] != other[k])
+        raise ValueError(f"--init {directory} was trained with another model config (differs in: {', '.join(diff)})")
+    return directory
+
+
+def load_init(model: SlimModel, directory: Path) -> None:
     """Weights of another run's checkpoint (Stage 1 -> Stage 2); its EMA encoder is deliberately not read."""
     from safetensors.torch import load_file
 
-    directory = resolve_checkpoint(init)
-    theirs = read_config(directory)
-    if theirs != model.cfg:
-        ours, other = config_to_dict(model.cfg), config_to_dict(theirs)
-        diff = sorted(k for k in ours if ours[k] != other[k])
-        raise ValueError(f"--init {directory} was trained with another model config (differs in: {', '.join(diff)})")
     device = next(model.parameters()).device
     model.load_state_dict(load_file(str(directory / "model.safetensors"), device=str(device)), strict=True)
-    return directory
 
 
 def _load_or_fit_stats(run: Path, dataset, d: ddp.Dist) -> NormStats:
@@ -174,7 +180,31 @@ def _total_steps(opts: TrainOptions, train_cfg: TrainConfig, per_epoch: int) -> 
     return max(1, math.ceil(epochs * per_epoch))
 
 
-def _train(opts: TrainOptions, d: ddp.Dist, stop: threading.Event, on_step: StepHook | None) -> dict[str, Any]:
+@dataclass
+class _Session:
+    """Everything one training process holds, built by ``_prepare``."""
+
+    opts: TrainOptions
+    d: ddp.Dist
+    model_cfg: SlimConfig
+    train_cfg: TrainConfig
+    run: Path
+    dataset: Any
+    batch_size: int
+    per_epoch: int
+    total: int
+    stats: NormStats
+    model: SlimModel
+    ema: EmaEncoder | None
+    optimizer: torch.optim.Optimizer
+    net: nn.Module
+    language: LanguageCache
+    pos: Position
+    resumed: Path | None
+    meta: dict[str, Any]
+
+
+def _prepare(opts: TrainOptions, d: ddp.Dist) -> _Session:
     model_cfg, train_cfg = resolve_configs(opts)
     run = Path(opts.out)
     batch_size = opts.batch_size or train_cfg.batch_size
@@ -185,9 +215,10 @@ def _train(opts: TrainOptions, d: ddp.Dist, stop: threading.Event, on_step: Step
     if per_epoch < 1:
         raise ValueError(f"{opts.data} has {len(dataset)} windows, fewer than one batch of {batch_size}")
     total = _total_steps(opts, train_cfg, per_epoch)
-    schedule = train_cfg.stage(opts.stage)
+    init_dir = check_init(opts.init, model_cfg) if opts.init else None      # before anything is written
     ident = identity(opts, model_cfg, train_cfg, batch_size, total, len(dataset))
-    extra = {"batches_per_epoch": per_epoch, "world_size": d.world, "files": [str(f) for f in dataset.files]}
+    extra = {"batches_per_epoch": per_epoch, "world_size": d.world, "files": [str(f) for f in dataset.files],
+             "init_checkpoint": str(init_dir) if init_dir else None}
     if d.main:
         check_or_write_run(run, ident, extra, write=True)
     ddp.barrier(d)
@@ -197,90 +228,104 @@ def _train(opts: TrainOptions, d: ddp.Dist, stop: threading.Event, on_step: Step
 
     model = build_model(model_cfg, device=d.device, seed=opts.seed).train()
     resumed = latest_training_checkpoint(run)
-    # On a resume the checkpoint holds the weights; --init is read on the first start only.
-    init_dir = resolve_checkpoint(opts.init) if opts.init else None
-    if init_dir is not None and resumed is None:
-        load_init(model, opts.init)
+    if init_dir is not None and resumed is None:     # on a resume the checkpoint holds the weights
+        load_init(model, init_dir)
     frozen = freeze_unused(model, opts.stage)
     ema = EmaEncoder(model.vision, model_cfg.ema_momentum) if opts.stage == 1 and opts.ema else None
     optimizer = build_optimizer(model, train_cfg)
-    pos = Position()
-    if resumed is not None:
-        pos = load_training_state(resumed, model, optimizer, ema)
-    metrics_path = run / METRICS
+    pos = load_training_state(resumed, model, optimizer, ema) if resumed is not None else Position()
     if d.main:
-        _truncate_metrics(metrics_path, pos.step)
-
+        _truncate_metrics(run / METRICS, pos.step)
     language = LanguageCache(build_encoder(model_cfg.language, path=opts.language_path, device="cpu"),
                              model_cfg.language.max_tokens, cache_dir=opts.lang_cache)
     objective = StageObjective(model, opts.stage)
     net = (DistributedDataParallel(objective, device_ids=[d.device.index] if d.device.type == "cuda" else None)
            if d.enabled else objective)
-    params = [p for p in model.parameters() if p.requires_grad]
-    local = batch_size // d.world
-    lo, hi = d.rank * local, (d.rank + 1) * local
-    amp = torch.autocast(d.device.type, dtype=torch.bfloat16, enabled=train_cfg.precision == "bf16")
-    meta = {"stage": opts.stage, "run": str(run), "train_config": train_cfg.name, "init": str(init_dir) if init_dir else None,
-            "ema": ema is not None, "frozen": frozen}
-    saved, started, first_step, plotted = None, time.perf_counter(), pos.step, time.perf_counter()
+    meta = {"stage": opts.stage, "run": str(run), "train_config": train_cfg.name,
+            "init": str(init_dir) if init_dir else None, "ema": ema is not None, "frozen": frozen}
+    return _Session(opts, d, model_cfg, train_cfg, run, dataset, batch_size, per_epoch, total, stats, model, ema,
+                    optimizer, net, language, pos, resumed, meta)
+
+
+def _loader(s: _Session) -> DataLoader:
+    """The rest of the current epoch, from the saved position on."""
+    sampler = GlobalBatchSampler(len(s.dataset), s.batch_size, s.opts.seed, s.pos.epoch, s.pos.batch,
+                                 s.d.rank, s.d.world)
+    return DataLoader(s.dataset, batch_sampler=sampler, num_workers=s.opts.workers, collate_fn=Collate(s.stats),
+                      worker_init_fn=seed_worker, pin_memory=s.d.device.type == "cuda",
+                      generator=torch.Generator().manual_seed(derive_seed(s.opts.seed, "loader", s.pos.epoch)))
+
+
+def _step(s: _Session, collated, params: list[torch.Tensor], amp, stop: threading.Event) -> tuple[dict, bool]:
+    """One optimiser step; returns its metrics record and whether every rank is to stop now."""
+    cfg, tcfg, d = s.model_cfg, s.train_cfg, s.d
+    lrs = set_learning_rates(s.optimizer, s.pos.step, tcfg.stage(s.opts.stage).warmup_steps, s.total, tcfg.lr_min)
+    local = s.batch_size // d.world
+    tau, noise = flow_draws(cfg, s.opts.seed, s.pos.step, s.batch_size, d.rank * local, (d.rank + 1) * local)
+    batch = to_batch(collated, s.language, cfg.vision.image_size, d.device, s.opts.stage, tau, noise)
+    with amp:
+        out = s.net(batch, s.ema)
+    s.optimizer.zero_grad(set_to_none=True)
+    out["loss"].backward()
+    grad_norm = torch.nn.utils.clip_grad_norm_(params, tcfg.grad_clip)
+    s.optimizer.step()
+    if s.ema is not None:
+        s.ema.update(s.model.vision)
+    pos = Position(s.pos.step + 1, s.pos.epoch, s.pos.batch + 1)
+    s.pos = Position(pos.step, pos.epoch + 1, 0) if pos.batch == s.per_epoch else pos
+    losses = {k: v for k, v in out.items() if k in LOSS_KEYS}
+    # One all-reduce carries the losses and the stop flag: the ranks decide to stop on the same step, from
+    # the reduced value only (a signal arriving later on one rank is seen at the next step by all).
+    reduced = ddp.mean_across(d, {**losses, "_stop": torch.tensor(float(stop.is_set()))})
+    stopping = reduced.pop("_stop") > 0
+    record = {"step": s.pos.step, "epoch": s.pos.epoch, "stage": s.opts.stage, **reduced,
+              "grad_norm": grad_norm.item(), "lr": lrs}
+    if s.opts.stage == 1 and (s.pos.step % tcfg.diag_every == 0 or s.pos.step in (1, s.total)):
+        # On this rank's share of the batch (rank 0 writes the log).
+        record["diagnostics"] = collapse_diagnostics(out["future"], out["fdm_prediction"], out["fdm_target"])
+    return record, stopping
+
+
+def _train(opts: TrainOptions, d: ddp.Dist, stop: threading.Event, on_step: StepHook | None) -> dict[str, Any]:
+    s = _prepare(opts, d)
+    metrics_path = s.run / METRICS
+    params = [p for p in s.model.parameters() if p.requires_grad]
+    amp = torch.autocast(d.device.type, dtype=torch.bfloat16, enabled=s.train_cfg.precision == "bf16")
+    saved, started, first_step, plotted = None, time.perf_counter(), s.pos.step, time.perf_counter()
+    stopping = False
     log = open(metrics_path, "a") if d.main else None
-    bar = tqdm(total=total, initial=pos.step, disable=not d.main, desc=f"stage {opts.stage}", dynamic_ncols=True)
+    bar = tqdm(total=s.total, initial=s.pos.step, disable=not d.main, desc=f"stage {opts.stage}", dynamic_ncols=True)
     try:
-        while pos.step < total and not stop.is_set():
-            sampler = GlobalBatchSampler(len(dataset), batch_size, opts.seed, pos.epoch, pos.batch, d.rank, d.world)
-            loader = DataLoader(dataset, batch_sampler=sampler, num_workers=opts.workers, collate_fn=Collate(stats),
-                                worker_init_fn=seed_worker, pin_memory=d.device.type == "cuda",
-                                generator=torch.Generator().manual_seed(derive_seed(opts.seed, "loader", pos.epoch)))
-            for collated in loader:
-                lrs = set_learning_rates(optimizer, pos.step, schedule.warmup_steps, total, train_cfg.lr_min)
-                tau, noise = flow_draws(model_cfg, opts.seed, pos.step, batch_size, lo, hi)
-                batch = to_batch(collated, language, model_cfg.vision.image_size, d.device, opts.stage, tau, noise)
-                with amp:
-                    out = net(batch, ema)
-                optimizer.zero_grad(set_to_none=True)
-                out["loss"].backward()
-                grad_norm = torch.nn.utils.clip_grad_norm_(params, train_cfg.grad_clip)
-                optimizer.step()
-                if ema is not None:
-                    ema.update(model.vision)
-                pos = Position(pos.step + 1, pos.epoch, pos.batch + 1)
-                if pos.batch == per_epoch:
-                    pos = Position(pos.step, pos.epoch + 1, 0)
-                losses = {k: v for k, v in out.items() if k in ("loss", "idm", "fdm", "policy")}
-                # One all-reduce per step carries the losses and the stop flag, so all ranks stop together.
-                reduced = ddp.mean_across(d, {**losses, "_stop": torch.tensor(float(stop.is_set()))})
-                if reduced.pop("_stop") > 0:
-                    stop.set()
-                record = {"step": pos.step, "epoch": pos.epoch, "stage": opts.stage, **reduced,
-                          "grad_norm": grad_norm.item(), "lr": lrs,
-                          "wall_s": round(time.perf_counter() - started, 3)}
-                if opts.stage == 1 and (pos.step % train_cfg.diag_every == 0 or pos.step in (1, total)):
-                    record["diagnostics"] = collapse_diagnostics(out["future"], out["fdm_prediction"],
-                                                                 out["fdm_target"])
+        while s.pos.step < s.total and not stopping:
+            for collated in _loader(s):
+                record, stopping = _step(s, collated, params, amp, stop)
+                record["wall_s"] = round(time.perf_counter() - started, 3)
                 if log is not None:
                     log.write(json.dumps(record) + "\n")
                     log.flush()
                 bar.update(1)
                 bar.set_postfix(loss=f"{record['loss']:.4f}", refresh=False)
                 if on_step is not None:
-                    on_step(pos.step, record)
-                last = pos.step == total or stop.is_set()
-                if pos.step % train_cfg.save_every == 0 or last:
+                    on_step(s.pos.step, record)
+                last = s.pos.step == s.total or stopping
+                if s.pos.step % s.train_cfg.save_every == 0 or last:
                     if d.main:
-                        saved = save_training_checkpoint(run, model, stats, optimizer, pos, ema, meta, opts.keep)
+                        saved = save_training_checkpoint(s.run, s.model, s.stats, s.optimizer, s.pos, s.ema, s.meta,
+                                                         opts.keep)
                         if opts.plots and (last or time.perf_counter() - plotted > PLOT_EVERY_S):
-                            write_plots(run, read_metrics(metrics_path))
+                            write_plots(s.run, read_metrics(metrics_path))
                             plotted = time.perf_counter()
                     ddp.barrier(d)
-                if pos.step >= total or stop.is_set():
+                if last:
                     break
     finally:
         bar.close()
         if log is not None:
             log.close()
     elapsed = time.perf_counter() - started
-    return {"run": str(run), "stage": opts.stage, "step": pos.step, "total_steps": total,
-            "checkpoint": str(saved) if saved else (str(resumed) if resumed else None),
-            "resumed_from": str(resumed) if resumed else None, "interrupted": pos.step < total,
-            "world_size": d.world, "rank": d.rank, "steps_this_run": pos.step - first_step,
-            "steps_per_s": round((pos.step - first_step) / elapsed, 3) if elapsed > 0 else None}
+    done = s.pos.step - first_step
+    return {"run": str(s.run), "stage": opts.stage, "step": s.pos.step, "total_steps": s.total,
+            "checkpoint": str(saved or s.resumed) if (saved or s.resumed) else None,
+            "resumed_from": str(s.resumed) if s.resumed else None, "interrupted": s.pos.step < s.total,
+            "world_size": d.world, "rank": d.rank, "steps_this_run": done,
+            "steps_per_s": round(done / elapsed, 3) if elapsed > 0 else None}
