@@ -9,7 +9,18 @@ latents, averaged over the last ``--tail`` logged evaluations, next to the paper
     ... benchmarks/ema_collapse.py --data demos/ --steps 600 --batch-size 16 --out runs/ema_collapse
 
 Without --data it generates 2 carrot_in_bowl demos at 64 px. Defaults: tiny preset at 32 px, batch 16,
-300 steps, warmup 20, diagnostics every 10 steps; about 4 minutes on a loaded 2-core CPU.
+800 steps, warmup 20, diagnostics every 50 steps, and raised learning rates (vision 3e-3, the rest 1e-3):
+the tiny encoder starts from random weights, and at the preset's 1e-4 it barely moves in a short run, so
+neither variant can collapse. About 10 minutes on the loaded 2-core CPU (~3 steps/s).
+
+Measured there (2 demos, seed 0; mean of the last 5 evaluations; EMA / no EMA):
+  vision 3e-3, rest 1e-3, 800 steps:   effective rank 22.1 / 17.0, top-1 0.484 / 0.504, top-5 0.877 / 0.949,
+                                       token cosine 0.213 / 0.215, future MSE 0.063 / 0.222
+  all 1e-3, 1500 steps:                effective rank 33.5 / 30.2, top-1 0.364 / 0.477, top-5 0.795 / 0.841,
+                                       token cosine 0.097 / 0.121, future MSE 0.025 / 0.035
+  the tiny preset's rates, 300 steps:  effective rank 40.4 / 40.4 (no difference: the encoder hardly moved)
+The rank gap has the paper's sign but not its size (61.3 / 14.0 after 3 epochs of a DINOv2-B encoder);
+unlike the paper, the no-EMA future MSE is higher here (its target keeps moving in these short runs).
 """
 from __future__ import annotations
 
@@ -43,7 +54,8 @@ def _demos(base: Path) -> Path:
 
 def run_one(args: argparse.Namespace, data: Path, out: Path, ema: bool) -> dict[str, float]:
     overrides = (f"vision.image_size={args.image_size}", f"train.stage1.warmup_steps={args.warmup}",
-                 f"train.diag_every={args.diag_every}", *args.set)
+                 f"train.diag_every={args.diag_every}", f"train.lr_vision={args.lr_vision}",
+                 f"train.lr_action={args.lr_other}", f"train.lr_rest={args.lr_other}", *args.set)
     opts = TrainOptions(stage=1, config=args.config, data=str(data), out=str(out / ("ema" if ema else "no_ema")),
                         steps=args.steps, batch_size=args.batch_size, seed=args.seed, ema=ema,
                         overrides=overrides, workers=args.workers, plots=True)
@@ -58,11 +70,13 @@ def main() -> None:
     p.add_argument("--config", default="tiny")
     p.add_argument("--data", default=None, help="demo directory (default: generate 2 demos at 64 px)")
     p.add_argument("--out", default=None, help="keep the two runs here (default: a temporary directory)")
-    p.add_argument("--steps", type=int, default=300)
+    p.add_argument("--steps", type=int, default=800)
     p.add_argument("--batch-size", type=int, default=16)
     p.add_argument("--image-size", type=int, default=32)
     p.add_argument("--warmup", type=int, default=20)
-    p.add_argument("--diag-every", type=int, default=10)
+    p.add_argument("--diag-every", type=int, default=50)
+    p.add_argument("--lr-vision", type=float, default=3e-3)
+    p.add_argument("--lr-other", type=float, default=1e-3, help="action model and the rest")
     p.add_argument("--tail", type=int, default=5, help="average the last this-many diagnostics")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=1)
@@ -75,7 +89,8 @@ def main() -> None:
         data = Path(args.data) if args.data else _demos(base)
         results = {"ema": run_one(args, data, base, True), "no_ema": run_one(args, data, base, False)}
     print(f"Stage-1 future-latent diagnostics, preset {args.config}, {args.steps} steps, batch {args.batch_size}, "
-          f"{args.image_size} px (mean of the last {args.tail} evaluations)")
+          f"{args.image_size} px, lr vision {args.lr_vision:g} / other {args.lr_other:g} "
+          f"(mean of the last {args.tail} evaluations)")
     print(f"{'':<18}{'EMA':>10}{'no EMA':>10}{'paper EMA':>12}{'paper no EMA':>14}")
     for i, k in enumerate(KEYS):
         print(f"{k:<18}{results['ema'][k]:>10.3f}{results['no_ema'][k]:>10.3f}"

@@ -10,7 +10,7 @@ data before the model is compiled.
 from __future__ import annotations
 
 import numpy as np
-from dm_control import composer, mjcf
+from dm_control import composer
 
 from slim_envs.props import NOMINAL_TEXTURES, add_texture_material
 from slim_envs.spec import IMAGE_SIZE

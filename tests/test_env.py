@@ -1,7 +1,6 @@
 """The environment interface: observation spec, upright images, bad input, determinism."""
 from __future__ import annotations
 
-import hashlib
 import json
 import subprocess
 import sys

@@ -1,9 +1,11 @@
 """A condition is data applied to a scene, never a subclass of a task.
 
-``apply_to_scene`` edits the MJCF model before it is compiled (textures, lights, extra props);
-``initialize_episode`` edits the state after the task objects are placed (e.g. where distractors go).
-Both draw only from the perturbation generator they are given, which comes from the condition's own seed
-stream (``slim_envs.protocol.perturbation_seed``), so a condition can never shift the task layout.
+``apply_to_scene`` edits the MJCF model before it is compiled (textures, lights, extra props); it is
+trial-independent (one compiled scene serves every trial), so its generator comes from
+``stable_seed("scene", task, condition)``. ``initialize_episode`` edits the model fields and state of one
+trial after the task objects are placed (which texture, which lights, where distractors go), drawing
+from the trial's perturbation stream (``slim_envs.protocol.perturbation_seed``), so a condition can never
+shift the task layout.
 """
 from __future__ import annotations
 

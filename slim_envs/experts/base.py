@@ -58,6 +58,22 @@ def _rotate(rotvec: np.ndarray, quat: np.ndarray) -> np.ndarray:
     return out
 
 
+def at_height(target_fn: Callable, z: float) -> Callable:
+    """A target at the same xy and orientation as ``target_fn``'s, at height ``z``."""
+    def target(obs):
+        point, quat = target_fn(obs)
+        return np.array([point[0], point[1], z]), quat
+    return target
+
+
+def raised(target_fn: Callable, dz: float) -> Callable:
+    """``target_fn``'s target moved ``dz`` up."""
+    def target(obs):
+        point, quat = target_fn(obs)
+        return point + np.array([0.0, 0.0, dz]), quat
+    return target
+
+
 @dataclasses.dataclass
 class Phase:
     name: str
@@ -105,6 +121,12 @@ class ScriptedExpert(Policy):
         raise NotImplementedError
 
     # ------------------------------------------------------------------ helpers for plans
+    def hold(self, obs: dict, key: str, fn: Callable):
+        """Freeze a target the first time it is asked for (so a moving object cannot drag it)."""
+        if key not in self.memory:
+            self.memory[key] = fn(obs)
+        return self.memory[key]
+
     @staticmethod
     def tcp(obs: dict) -> tuple[np.ndarray, np.ndarray]:
         p = np.asarray(obs["proprio"], float)

@@ -13,7 +13,9 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from slim_envs.experts.base import CLOSE, OPEN, Phase, ScriptedExpert, down_quat_with_yaw, quat_axis, wrap_half_turn
+from slim_envs.experts.base import (
+    CLOSE, OPEN, Phase, ScriptedExpert, at_height, down_quat_with_yaw, quat_axis, wrap_half_turn,
+)
 
 COLORS = ("red", "green", "blue")   # the index space of privileged["stack_order"]
 APPROACH_Z = 0.12        # tool centre height above a block's centre when arriving over it
@@ -108,11 +110,7 @@ class BlockStackExpert(ScriptedExpert):
         approach_z = APPROACH_Z + self.rng.uniform(-APPROACH_Z_JITTER, APPROACH_Z_JITTER)
 
         def hold(o, key, fn):
-            """Freeze a target the first time it is asked for (so a moving object cannot drag it)."""
-            key = f"{tag}/{key}"
-            if key not in self.memory:
-                self.memory[key] = fn(o)
-            return self.memory[key]
+            return self.hold(o, f"{tag}/{key}", fn)
 
         def grasp_pose(o):
             def compute(oo):
@@ -122,11 +120,6 @@ class BlockStackExpert(ScriptedExpert):
                 return point, quat
             return hold(o, "grasp", compute)
 
-        def above(fn, z):
-            def target(o):
-                point, quat = fn(o)
-                return np.array([point[0], point[1], z]), quat
-            return target
 
         def grip(o):
             """The held block's offset and yaw in the tool frame, measured once when the carry starts (the
@@ -195,21 +188,21 @@ class BlockStackExpert(ScriptedExpert):
         released = lambda o: hold(o, "released", self.tcp)
         over_base = lambda o: self.at_target(o, Phase("", pre_place, 0.0, None), PLACE_TOL)
         return [
-            Phase(f"approach_{block}", above(grasp_pose, approach_z), PRESHAPE,
-                  reached(above(grasp_pose, approach_z), APPROACH_TOL), max_steps=120),
+            Phase(f"approach_{block}", at_height(grasp_pose, approach_z), PRESHAPE,
+                  reached(at_height(grasp_pose, approach_z), APPROACH_TOL), max_steps=120),
             Phase(f"descend_{block}", grasp_pose, PRESHAPE, reached(grasp_pose, GRASP_TOL),
                   max_steps=60, speed=DESCEND_SPEED),
             Phase(f"preclose_{block}", grasped, PRECLOSE,
                   lambda o, e: e.gripper_settled(o, min_steps=PRECLOSE_MIN_STEPS), max_steps=20),
             Phase(f"close_{block}", grasped, CLOSE, lambda o, e: e.gripper_settled(o, min_steps=CLOSE_MIN_STEPS),
                   max_steps=40),
-            Phase(f"lift_{block}", above(grasped, CARRY_Z), CLOSE, lambda o, e: e.tcp(o)[0][2] > CARRY_Z - HEIGHT_TOL,
+            Phase(f"lift_{block}", at_height(grasped, CARRY_Z), CLOSE, lambda o, e: e.tcp(o)[0][2] > CARRY_Z - HEIGHT_TOL,
                   max_steps=80, speed=LIFT_SPEED),
             Phase(f"carry_{block}", carry, CLOSE, reached(carry, APPROACH_TOL), max_steps=150, speed=CARRY_SPEED),
             Phase(f"lower_{block}", pre_place, CLOSE, steady("over_base", over_base), max_steps=80, speed=LOWER_SPEED),
             Phase(f"place_{block}", place, CLOSE, steady("seated", seated), max_steps=60, speed=PLACE_SPEED),
             Phase(f"release_{block}", released, OPEN, lambda o, e: e.gripper_closure(o) < RELEASED_CLOSURE,
                   max_steps=20),
-            Phase(f"retreat_{block}", above(released, CARRY_Z), OPEN,
+            Phase(f"retreat_{block}", at_height(released, CARRY_Z), OPEN,
                   lambda o, e: e.tcp(o)[0][2] > CARRY_Z - HEIGHT_TOL, max_steps=60, speed=RETREAT_SPEED),
         ]

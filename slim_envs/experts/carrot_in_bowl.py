@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from slim_envs.experts.base import CLOSE, OPEN, Phase, ScriptedExpert, down_quat_with_yaw, quat_axis, wrap_half_turn
+from slim_envs.experts.base import (
+    CLOSE, OPEN, Phase, ScriptedExpert, at_height, down_quat_with_yaw, quat_axis, wrap_half_turn,
+)
 
 APPROACH_Z = 0.12
 CARRY_Z = 0.16
@@ -44,11 +46,7 @@ class CarrotInBowlExpert(ScriptedExpert):
         approach_z = APPROACH_Z + self.rng.uniform(-0.015, 0.015)
         tcp_yaw = np.arctan2(*quat_axis(tcp_quat, 0)[1::-1])
 
-        def hold(o, key, fn):
-            """Freeze a target the first time it is asked for (so a moving object cannot drag it)."""
-            if key not in self.memory:
-                self.memory[key] = fn(o)
-            return self.memory[key]
+        hold = self.hold
 
         def grasp_quat(o):
             def yaw(oo):
@@ -64,11 +62,6 @@ class CarrotInBowlExpert(ScriptedExpert):
             point = point - PINCH_OFFSET * quat_axis(quat, 1) + np.array([0.0, 0.0, GRASP_DZ])
             return point, quat
 
-        def at_height(fn, z):
-            def target(o):
-                point, quat = fn(o)
-                return np.array([point[0], point[1], z]), quat
-            return target
 
         def carry_pose(o):
             # Put the carrot's centre, not the tool centre, over the bowl: the pinch is off the carrot's

@@ -20,7 +20,9 @@ import itertools
 
 import numpy as np
 
-from slim_envs.experts.base import CLOSE, OPEN, Phase, ScriptedExpert, down_quat_with_yaw, quat_axis, wrap_half_turn
+from slim_envs.experts.base import (
+    CLOSE, OPEN, Phase, ScriptedExpert, at_height, down_quat_with_yaw, quat_axis, wrap_half_turn,
+)
 
 PLATES = ("plate_a", "plate_b", "plate_c")
 APPROACH_Z = 0.10         # tool centre height over a plate before descending
@@ -119,21 +121,13 @@ class PlateStackExpert(ScriptedExpert):
         quat = down_quat_with_yaw(tcp_yaw + wrap_half_turn(want - tcp_yaw))
 
         def hold(o, name, fn):
-            """Freeze a target the first time it is asked for (so a moving object cannot drag it)."""
-            if memo + name not in self.memory:
-                self.memory[memo + name] = fn(o)
-            return self.memory[memo + name]
+            return self.hold(o, memo + name, fn)
 
         def grasp_pose(o):
             centre = np.asarray(o["privileged"][f"{plate}_pos"], float) + grasp_jitter
             point = centre - PINCH_OFFSET * quat_axis(quat, 1)   # the pinch point on the plate's centre
             return np.array([point[0], point[1], centre[2] + GRASP_Z]), quat
 
-        def at_height(fn, z):
-            def target(o):
-                point, q = fn(o)
-                return np.array([point[0], point[1], z]), q
-            return target
 
         def stack_xy(o) -> np.ndarray:
             return _xy(o, below) + drop_jitter

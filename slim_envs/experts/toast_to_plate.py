@@ -10,7 +10,9 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from slim_envs.experts.base import CLOSE, OPEN, Phase, ScriptedExpert, down_quat_with_yaw, quat_axis, wrap_half_turn
+from slim_envs.experts.base import (
+    CLOSE, OPEN, Phase, ScriptedExpert, down_quat_with_yaw, quat_axis, raised, wrap_half_turn,
+)
 from slim_envs.robot.controller import rotation_error
 
 GRASP_DEPTH = 0.022       # tool centre this far below the toast's top (the fingertips pinch at the site)
@@ -61,11 +63,7 @@ class ToastToPlateExpert(ScriptedExpert):
         plate_xy = np.asarray(priv0["plate_pos"], float)[:2]
         toaster_xy = np.asarray(priv0["toaster_pos"], float)[:2]
 
-        def hold(o, key, fn):
-            """Freeze a target the first time it is asked for (so a moving object cannot drag it)."""
-            if key not in self.memory:
-                self.memory[key] = fn(o)
-            return self.memory[key]
+        hold = self.hold
 
         def grasp_pose(o):
             def pose(oo):
@@ -78,11 +76,6 @@ class ToastToPlateExpert(ScriptedExpert):
                 return point - PINCH_OFFSET * quat_axis(quat, 1), quat
             return hold(o, "grasp", pose)
 
-        def above(fn, dz):
-            def target(o):
-                point, quat = fn(o)
-                return point + np.array([0.0, 0.0, dz]), quat
-            return target
 
         def pull_pose(o):
             point, quat = grasp_pose(o)
@@ -143,7 +136,7 @@ class ToastToPlateExpert(ScriptedExpert):
             return point - WITHDRAW * back / np.linalg.norm(back), quat
 
         return [
-            Phase("approach", above(grasp_pose, APPROACH_DZ), OPEN,
+            Phase("approach", raised(grasp_pose, APPROACH_DZ), OPEN,
                   lambda o, e: e.at_target(o, e.phases[0], 0.012), max_steps=120),
             Phase("descend", grasp_pose, OPEN, lambda o, e: e.at_target(o, e.phases[1]), max_steps=60, speed=0.5),
             Phase("close", grasp_pose, CLOSE, lambda o, e: e.gripper_settled(o, min_steps=CLOSE_MIN_STEPS),
@@ -158,6 +151,6 @@ class ToastToPlateExpert(ScriptedExpert):
                   max_steps=20),
             Phase("withdraw", withdrawn, RELEASE_GRIP, lambda o, e: e.at_target(o, e.phases[7], 0.015),
                   max_steps=40, speed=0.5),
-            Phase("retreat", above(withdrawn, RETREAT_DZ), OPEN, lambda o, e: e.at_target(o, e.phases[8], 0.02),
+            Phase("retreat", raised(withdrawn, RETREAT_DZ), OPEN, lambda o, e: e.at_target(o, e.phases[8], 0.02),
                   max_steps=40),
         ]

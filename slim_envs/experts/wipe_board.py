@@ -12,7 +12,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from slim_envs.experts.base import CLOSE, OPEN, Phase, ScriptedExpert, down_quat_with_yaw, quat_axis, wrap_half_turn
+from slim_envs.experts.base import (
+    CLOSE, OPEN, Phase, ScriptedExpert, at_height, down_quat_with_yaw, quat_axis, raised, wrap_half_turn,
+)
 
 APPROACH_Z = 0.12
 APPROACH_JITTER = 0.015   # m, seeded noise on the approach height
@@ -55,11 +57,7 @@ class WipeBoardExpert(ScriptedExpert):
         grasp_jitter = self.rng.uniform(-GRASP_JITTER, GRASP_JITTER)
         approach_z = APPROACH_Z + self.rng.uniform(-APPROACH_JITTER, APPROACH_JITTER)
 
-        def hold(o, key, fn):
-            """Freeze a target the first time it is asked for (so a moving object cannot drag it)."""
-            if key not in self.memory:
-                self.memory[key] = fn(o)
-            return self.memory[key]
+        hold = self.hold
 
         def grasp_pose(o):
             def pose(oo):
@@ -72,17 +70,7 @@ class WipeBoardExpert(ScriptedExpert):
                 return point + np.array([0.0, 0.0, GRASP_HEIGHT]), quat
             return hold(o, "grasp", pose)
 
-        def at_height(fn, z):
-            def target(o):
-                point, quat = fn(o)
-                return np.array([point[0], point[1], z]), quat
-            return target
 
-        def above(fn, dz):
-            def target(o):
-                point, quat = fn(o)
-                return point + np.array([0.0, 0.0, dz]), quat
-            return target
 
         def felt_offset(o):
             """Tool centre minus felt centre, frozen once the eraser is lifted (it is fixed in the hand)."""
@@ -140,7 +128,7 @@ class WipeBoardExpert(ScriptedExpert):
         return [
             Phase("approach", at_height(grasp_pose, approach_z), OPEN,
                   lambda o, e: e.at_target(o, e.phases[0], 0.015), max_steps=120),
-            Phase("descend", above(grasp_pose, SLOW_DZ), OPEN, lambda o, e: e.at_target(o, e.phases[1], 0.01),
+            Phase("descend", raised(grasp_pose, SLOW_DZ), OPEN, lambda o, e: e.at_target(o, e.phases[1], 0.01),
                   max_steps=60, speed=0.6),
             Phase("settle", grasp_pose, OPEN, lambda o, e: e.at_target(o, e.phases[2], 0.004), max_steps=40,
                   speed=SETTLE_SPEED),

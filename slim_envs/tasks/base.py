@@ -62,7 +62,9 @@ class TableTask(composer.Task):
         self._trial = trial
         self._demo = demo
         self.condition = get_condition(condition or "nominal")
-        self.condition.apply_to_scene(self, self.perturbation_rng())
+        # The scene must not depend on which trial the environment was built for: its own seed stream.
+        self.condition.apply_to_scene(self, np.random.default_rng(
+            protocol.stable_seed("scene", self.INFO.id, self.condition.name)))
         self.set_timesteps(control_timestep=CONTROL_DT, physics_timestep=PHYSICS_TIMESTEP)
         self._reset_episode_state()
 
@@ -180,7 +182,7 @@ class TableTask(composer.Task):
 
     @property
     def condition_name(self) -> str:
-        return getattr(self, "condition", None).name if getattr(self, "condition", None) else "nominal"
+        return self.condition.name
 
     def action_spec(self, physics):
         return specs.BoundedArray((ACTION_DIM,), np.float32, -1.0, 1.0, name="action")
@@ -188,7 +190,6 @@ class TableTask(composer.Task):
     # ----------------------------------------------------------------- composer callbacks
     def after_compile(self, physics, random_state):
         self.robot.after_compile(physics)
-        model = physics.model.ptr
         self._object_qpos = {name: int(physics.bind(self._free_joint(ent)).qposadr)
                              for name, ent in self.task_objects.items()}
         self._object_dof = {name: int(physics.bind(self._free_joint(ent)).dofadr)

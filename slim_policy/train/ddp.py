@@ -73,12 +73,3 @@ def mean_across(d: Dist, values: dict[str, torch.Tensor]) -> dict[str, float]:
         dist.all_reduce(stacked)
         stacked /= d.world
     return dict(zip(keys, stacked.tolist()))
-
-
-def any_rank(d: Dist, flag: bool) -> bool:
-    """True when ``flag`` is set on some rank (so every rank stops at the same step on a signal)."""
-    if not d.enabled:
-        return flag
-    t = torch.tensor([1.0 if flag else 0.0], device=d.device)
-    dist.all_reduce(t, op=dist.ReduceOp.MAX)
-    return bool(t.item())

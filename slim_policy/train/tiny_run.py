@@ -9,11 +9,14 @@ interruption resumes where it stopped):
   3. ``slim-policy train --stage 2 --config tiny --data OUT/demos --out OUT/stage2 --init OUT/stage1 --steps S2``
 and then prints the evaluation command for the Stage-2 policy.
 
-Default step counts fit about 3 hours on the 2-core development CPU (measured with benchmarks/bench_train.py,
-tiny preset, 64 px, global batch 32, bf16, 1 torch thread, load average ~4-6: Stage 1 ~0.65 steps/s,
-Stage 2 ~1.7 steps/s): Stage 1 1,800 steps (~46 min, ~0.5 epoch of the ~110k windows), Stage 2 12,000
-steps (~2 h, ~3.5 epochs), after ~15-20 min of demo generation. Scale them with --stage1-steps and
---stage2-steps for another machine; a GPU runs the same commands with --device cuda.
+Default step counts fit about 3 hours on the shared 2-core development CPU. Measured there with
+benchmarks/bench_train.py (tiny preset, MiniLM language encoder, 64 px, global batch 32, bf16, 1 torch
+thread, 0 loader workers, demos of all five tasks, load average 4.6): Stage 1 0.78 steps/s, Stage 2
+1.81 steps/s (0.65 / 1.7 at load ~6). Demo generation measured 10 demos (avg 203 steps) in 25 s with 2
+workers, so 750 demos take ~20-30 min and give ~150k windows (~4,750 batches of 32 per epoch). Hence
+Stage 1 2,000 steps (~45 min, ~0.4 epoch) and Stage 2 12,000 steps (~1 h 50 min, ~2.5 epochs): ~3 h in
+all (~3 h 15 min at the heavier load). Scale them with --stage1-steps / --stage2-steps for another
+machine; a GPU runs the same with --device cuda (and a larger --batch-size).
 """
 from __future__ import annotations
 
@@ -27,7 +30,7 @@ import torch
 from slim_policy.train.loop import train
 from slim_policy.train.options import TrainOptions
 
-STAGE1_STEPS, STAGE2_STEPS = 1800, 12000
+STAGE1_STEPS, STAGE2_STEPS = 2000, 12000
 
 
 def main(argv: list[str] | None = None) -> int:
