@@ -28,6 +28,12 @@ LIFT_HEIGHT = 0.03
 REST_SPEED = 0.05
 REST_STEPS = 5          # 0.25 s in the bowl at rest, so a bounce does not count
 CARROT_FRICTION = (1.5, 0.03, 0.0001)   # sliding, torsional (m), rolling
+# Stiffer contact than the props' default (0.02, 2): with it the 4 N m thumb sank up to 16 mm into the
+# root and pressed it 6 mm into the table (and a dropped carrot pushed the bowl 6 mm into it). solmix
+# makes the carrot's values win against the fingers'.
+CARROT_SOLREF = (0.01, 1.5)
+CARROT_SOLIMP = (0.99, 0.999, 0.001, 0.5, 2.0)
+CARROT_SOLMIX = 10.0
 
 
 class CarrotInBowl(TableTask):
@@ -47,7 +53,8 @@ class CarrotInBowl(TableTask):
         for geom in self.carrot.mjcf_model.find_all("geom"):
             if geom.contype != 0 or geom.conaffinity != 0:
                 geom.friction = CARROT_FRICTION
-        self.bowl = self.add_object("bowl", make_prop("bowl"))
+                geom.solref, geom.solimp, geom.solmix = CARROT_SOLREF, CARROT_SOLIMP, CARROT_SOLMIX
+        self.bowl = self.add_object("bowl", make_prop("bowl", solref=CARROT_SOLREF))
 
     def initialize_layout(self, physics, rng: np.random.Generator) -> None:
         (carrot_xy, bowl_xy) = sample_separated(rng, 2, REGION_LOW, REGION_HIGH, MIN_SEPARATION)
