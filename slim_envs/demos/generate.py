@@ -14,10 +14,10 @@ from pathlib import Path
 
 from slim_envs import protocol
 from slim_envs.demos import layout, staging, worker
-from slim_envs.demos.executor import execute
+from slim_envs.parallel import execute
 from slim_envs.demos.h5write import build_task_file
 from slim_envs.demos.record import CandidateKey
-from slim_envs.evaluation.runner import _check_run_identity
+from slim_envs.evaluation.runner import check_run_identity
 
 ZERO_KEPT_LIMIT = 10    # give up on a (task, condition) whose first this-many candidates all failed
 
@@ -65,7 +65,7 @@ def generate(cfg: DemoConfig, *, show_progress: bool = True) -> list[StemReport]
         raise ValueError(f"--per-task must be >= 1, got {cfg.per_task}")
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
-    _check_run_identity(out, cfg)
+    check_run_identity(out, cfg)
     stores = {(t, c): staging.StemStore(out, t, c) for t in cfg.tasks for c in cfg.conditions}
     reports = {cell: StemReport(*cell) for cell in stores}
     active = set()

@@ -15,7 +15,7 @@ import numpy as np
 from slim_envs.demos import layout
 from slim_envs.demos.check import demo_files, open_demo_file
 from slim_envs.demos.staging import is_kept
-from slim_envs.evaluation.runner import _write_json_atomic, load_episodes
+from slim_envs.evaluation.runner import write_json_atomic, load_episodes
 
 PERCENTILES = (1.0, 99.0)
 STATS_FILE = "stats.json"
@@ -69,7 +69,7 @@ def write_stats(directory: str, info: dict) -> Path:
     path = Path(directory) / STATS_FILE
     stats = {"action": info["action"], "proprio": info["proprio"], "demos": info["demos"], "steps": info["steps"],
              "files": sorted(info["files"])}
-    _write_json_atomic(path, stats)
+    write_json_atomic(path, stats)
     return path
 
 

@@ -8,15 +8,15 @@ from __future__ import annotations
 
 import functools
 
-from slim_envs.evaluation.provenance import _version, asset_digest
+from slim_envs.evaluation.provenance import package_version, asset_digest
 
 
 @functools.lru_cache(maxsize=1)
 def environment_facts() -> dict:
     return {
-        "mujoco_version": _version("mujoco"),
-        "dm_control_version": _version("dm-control"),
-        "numpy_version": _version("numpy"),
-        "package_version": _version("slim-bench"),
+        "mujoco_version": package_version("mujoco"),
+        "dm_control_version": package_version("dm-control"),
+        "numpy_version": package_version("numpy"),
+        "package_version": package_version("slim-bench"),
         "assets_sha256": asset_digest(),
     }

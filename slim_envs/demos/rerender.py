@@ -23,13 +23,13 @@ import numpy as np
 from slim_envs import protocol
 from slim_envs.demos import layout
 from slim_envs.demos.check import demo_files, open_demo_file
-from slim_envs.demos.executor import execute
+from slim_envs.parallel import execute
 from slim_envs.demos.h5write import build_task_file, demo_file_image, staged_source
 from slim_envs.demos.record import DemoArrays
 from slim_envs.demos.staging import StemStore
 from slim_envs.demos.state_map import StateMap
 from slim_envs.demos.views import OverlapCounter, body_names, render_views, seeded_base_state, set_state
-from slim_envs.evaluation.runner import _check_run_identity
+from slim_envs.evaluation.runner import check_run_identity
 
 COPIED = ("actions", "obs/proprio", "rewards", "dones")
 
@@ -123,7 +123,7 @@ def rerender(source_dir: str, condition: str, out_dir: str, *, workers: int = 1,
         plans.append((path, demos, env_args, store))
     out.mkdir(parents=True, exist_ok=True)
     settings = RerenderSettings(image_size, render_mode)
-    _check_run_identity(out, settings)
+    check_run_identity(out, settings)
     return [_rerender_file(path, demos, env_args, store, condition, settings, workers, backend, show_progress)
             for path, demos, env_args, store in plans]
 

@@ -14,7 +14,7 @@ SEED_DOC = ("seed(ns, *parts) = uint64 little-endian of sha256('slim-bench/v1/' 
             "policy: ('policy', task, trial, condition)")
 
 
-def _version(dist: str) -> str | None:
+def package_version(dist: str) -> str | None:
     try:
         return importlib.metadata.version(dist)
     except importlib.metadata.PackageNotFoundError:
@@ -64,9 +64,9 @@ def protocol_block(tasks, conditions, trials: int, *, replan, render_mode: str, 
         "replan": replan,
         "render_mode": render_mode,
         "image_size": image_size,
-        "package": {"name": "slim-bench", "version": _version("slim-bench"), "source_sha256": package_digest(),
-                    "git_commit": git_commit()},
+        "package": {"name": "slim-bench", "version": package_version("slim-bench"),
+                    "source_sha256": package_digest(), "git_commit": git_commit()},
         "assets_sha256": asset_digest(),
-        "versions": {"mujoco": _version("mujoco"), "dm_control": _version("dm-control"), "numpy": _version("numpy"),
-                     "python": platform.python_version()},
+        "versions": {"mujoco": package_version("mujoco"), "dm_control": package_version("dm-control"),
+                     "numpy": package_version("numpy"), "python": platform.python_version()},
     }

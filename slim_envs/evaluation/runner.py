@@ -6,10 +6,8 @@ worker count or the order episodes run in, and a re-run of the same command skip
 """
 from __future__ import annotations
 
-import concurrent.futures
 import dataclasses
 import json
-import multiprocessing
 import os
 import sys
 import time
@@ -133,13 +131,13 @@ def load_episodes(path: Path) -> list[dict]:
     return records
 
 
-def _write_json_atomic(path: Path, obj) -> None:
+def write_json_atomic(path: Path, obj) -> None:
     tmp = path.with_suffix(path.suffix + ".tmp")
     tmp.write_text(json.dumps(obj, indent=1, sort_keys=False) + "\n")
     os.replace(tmp, path)
 
 
-def _check_run_identity(out: Path, cfg: EvalConfig) -> None:
+def check_run_identity(out: Path, cfg: EvalConfig) -> None:
     ident_path = out / "run.json"
     ident = cfg.run_identity()
     if ident_path.exists():
@@ -149,15 +147,16 @@ def _check_run_identity(out: Path, cfg: EvalConfig) -> None:
             raise ValueError(f"{out} holds episodes of a different run ({diff}); use another --out "
                              "or delete the directory")
     else:
-        _write_json_atomic(ident_path, ident)
+        write_json_atomic(ident_path, ident)
 
 
 def run_eval(cfg: EvalConfig, *, show_progress: bool = True) -> dict:
+    from slim_envs.parallel import BACKENDS
     if cfg.backend not in BACKENDS:
         raise ValueError(f"unknown backend {cfg.backend!r}; valid backends: {', '.join(BACKENDS)}")
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
-    _check_run_identity(out, cfg)
+    check_run_identity(out, cfg)
     episodes_path = out / "episodes.jsonl"
     wanted = {k.as_id(): k for k in cfg.keys()}
     done = {}
@@ -198,7 +197,7 @@ def run_eval(cfg: EvalConfig, *, show_progress: bool = True) -> dict:
     records = sort_records(list(done.values()))
     results = {"protocol": proto, "policy": policy_meta, "per_episode": records, "aggregate": aggregate(records)}
     results["run"] = {"workers": cfg.workers, "episodes_run_now": len(todo), "wall_time_s": round(elapsed, 2)}
-    _write_json_atomic(out / "results.json", results)
+    write_json_atomic(out / "results.json", results)
     (out / "results.md").write_text(markdown_table(results["aggregate"]) + "\n")
     if cfg.figures:
         from slim_envs.evaluation.figures import conditions_sheet, progress_bar_chart
@@ -207,30 +206,11 @@ def run_eval(cfg: EvalConfig, *, show_progress: bool = True) -> dict:
     return results
 
 
-BACKENDS = ("local", "ray")
-
-
 def _execute(cfg: EvalConfig, todo: list[EpisodeKey]):
     """Yield episode records as they finish, on the configured backend."""
-    if not todo:
-        return
-    if cfg.backend == "ray":
-        from slim_envs.evaluation.ray_backend import run_on_ray
-        yield from run_on_ray(cfg, todo)
-    elif cfg.workers <= 1:
-        _worker_init(cfg)
-        try:
-            for key in todo:
-                yield _worker_run(key)
-        finally:
-            _worker_close()
-    else:
-        ctx = multiprocessing.get_context("spawn")   # fresh interpreters: no inherited GL or RNG state
-        with concurrent.futures.ProcessPoolExecutor(cfg.workers, mp_context=ctx, initializer=_worker_init,
-                                                    initargs=(cfg,)) as pool:
-            futures = [pool.submit(_worker_run, key) for key in todo]
-            for fut in concurrent.futures.as_completed(futures):
-                yield fut.result()
+    from slim_envs.parallel import execute
+    yield from execute(_worker_init, (cfg,), _worker_run, todo, workers=cfg.workers, backend=cfg.backend,
+                       ray_address=cfg.ray_address, close=_worker_close)
 
 
 def _policy_metadata(spec: str, load_policy) -> dict:

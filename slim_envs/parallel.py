@@ -1,9 +1,10 @@
 """Running a worker function over items in this process, in spawned worker processes, or on Ray actors.
 
-The same three backends as the evaluation runner (``slim_envs.evaluation.runner._execute`` and
-``ray_backend.run_on_ray``), but generic over the worker's ``init``/``run`` functions, which must be
-module-level (they are sent to workers by reference). Results are yielded as they finish, in any order;
-callers that need an order (the demo seed rule) impose it themselves.
+Shared by the evaluation runner and the demonstration generator. ``init``/``run`` (and ``close``) must be
+module-level functions (they are sent to workers by reference); each worker process or Ray actor calls
+``init(*init_args)`` once and then ``run(item)`` per item, keeping whatever state ``init`` built (envs,
+a policy). Results are yielded as they finish, in any order; callers that need an order (the demo seed
+rule, the sorted results file) impose it themselves.
 """
 from __future__ import annotations
 
@@ -16,7 +17,9 @@ BACKENDS = ("local", "ray")
 
 
 def execute(init: Callable, init_args: tuple, run: Callable, items: Iterable, *, workers: int = 1,
-            backend: str = "local", ray_address: str | None = None) -> Iterator:
+            backend: str = "local", ray_address: str | None = None, close: Callable | None = None) -> Iterator:
+    """Yield ``run(item)`` for every item. ``close()`` releases the in-process worker's state when the
+    work runs in this process (worker processes and actors release theirs when they exit)."""
     items = list(items)
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}; valid backends: {', '.join(BACKENDS)}")
@@ -26,8 +29,12 @@ def execute(init: Callable, init_args: tuple, run: Callable, items: Iterable, *,
         yield from _on_ray(init, init_args, run, items, workers, ray_address)
     elif workers <= 1:
         init(*init_args)
-        for item in items:
-            yield run(item)
+        try:
+            for item in items:
+                yield run(item)
+        finally:
+            if close is not None:
+                close()
     else:
         ctx = multiprocessing.get_context("spawn")   # fresh interpreters: no inherited GL or h5py state
         with concurrent.futures.ProcessPoolExecutor(min(workers, len(items)), mp_context=ctx, initializer=init,
