@@ -7,6 +7,7 @@ import pytest
 
 from slim_envs.env import make
 from slim_envs.tasks.layout import place_on_table
+from tests.helpers.sim import settle
 
 
 @pytest.fixture()
@@ -15,14 +16,6 @@ def env():
     e.reset()
     yield e
     e.close()
-
-
-def settle(env, steps: int, gripper: float = -1.0):
-    """Hold still for ``steps`` control steps (or until the episode ends); the last step's flags."""
-    for _ in range(steps):
-        if env.step(np.array([0, 0, 0, 0, 0, 0, gripper], np.float32)).last():
-            break
-    return env.task.last_flags
 
 
 def test_carrot_on_the_table_scores_nothing(env):

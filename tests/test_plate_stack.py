@@ -10,6 +10,7 @@ from slim_envs.experts import ExpertPolicy
 from slim_envs.spec import MAX_DELTA_POS
 from slim_envs.tasks.layout import place_on_table
 from slim_envs.tasks.plate_stack import PLATES, TILT_TOLERANCE, up_axis
+from tests.helpers.sim import settle
 
 HOLD = np.array([0, 0, 0, 0, 0, 0, -1], np.float32)   # stand still, hand open
 BASE_XY = np.array([0.05, 0.45])
@@ -32,14 +33,6 @@ def env():
 def reset(env):
     env.reset()
     return env.task, env.physics
-
-
-def settle(env, steps: int, action=HOLD):
-    """Step ``steps`` control steps (or until the episode ends); the last step's flags."""
-    for _ in range(steps):
-        if env.step(action).last():
-            break
-    return env.task.last_flags
 
 
 def place_stack(env, names, xy=BASE_XY):

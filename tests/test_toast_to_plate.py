@@ -9,6 +9,7 @@ from slim_envs import protocol
 from slim_envs.env import make
 from slim_envs.experts import ExpertPolicy
 from slim_envs.tasks.layout import place_on_table
+from tests.helpers.sim import settle
 
 LYING_FLAT = (np.cos(np.pi / 4), np.sin(np.pi / 4), 0.0, 0.0)   # faces up: the slice's +y turned onto +z
 
@@ -19,14 +20,6 @@ def env():
     e.reset()
     yield e
     e.close()
-
-
-def settle(env, steps: int, gripper: float = -1.0):
-    """Hold still for ``steps`` control steps (or until the episode ends); the last step's flags."""
-    for _ in range(steps):
-        if env.step(np.array([0, 0, 0, 0, 0, 0, gripper], np.float32)).last():
-            break
-    return env.task.last_flags
 
 
 def lay_toast(env, xy, z_above: float = 0.002) -> None:

@@ -10,6 +10,7 @@ from slim_envs.env import make
 from slim_envs.experts.wipe_board import GRASP_HEIGHT
 from slim_envs.spec import MAX_DELTA_POS
 from slim_envs.tasks.layout import place_on_table
+from tests.helpers.sim import settle
 
 HOLD = np.array([0, 0, 0, 0, 0, 0, -1], np.float32)    # arm holds its home pose, hand open
 SLIDE_SPEED = 0.2      # m/s given to the eraser at each control step; felt friction stops it within ~0.05 m
@@ -73,13 +74,6 @@ def slide(env, start, end, max_steps: int = 120) -> None:
         qvel[dof + 3:dof + 6] = 0.0
         if env.step(HOLD).last():
             break
-
-
-def settle(env, steps: int, gripper: float = -1.0):
-    for _ in range(steps):
-        if env.step(np.array([0, 0, 0, 0, 0, 0, gripper], np.float32)).last():
-            break
-    return env.task.last_flags
 
 
 def test_fresh_board_has_marks_and_scores_nothing(env):
