@@ -11,8 +11,6 @@ the load average is printed next to them.
 from __future__ import annotations
 
 import argparse
-import contextlib
-import io
 import json
 import os
 import tempfile
@@ -23,17 +21,7 @@ import torch
 
 from slim_policy.train.loop import train
 from slim_policy.train.options import TrainOptions
-
-
-def _demos(base: Path) -> Path:
-    from slim_envs.cli import main
-
-    out = base / "demos"
-    with contextlib.redirect_stdout(io.StringIO()):
-        if main(["demos", "--tasks", "carrot_in_bowl", "--per-task", "2", "--image-size", "64", "--out", str(out),
-                 "--quiet"]):
-            raise SystemExit("slim-envs demos failed")
-    return out
+from small_demos import small_demos   # benchmarks/ is on sys.path when run as a script
 
 
 def measure(stage: int, args: argparse.Namespace, data: Path, base: Path, init: str | None) -> dict:
@@ -65,7 +53,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     with tempfile.TemporaryDirectory(prefix="bench-train-") as tmp:
         base = Path(tmp)
-        data = Path(args.data) if args.data else _demos(base)
+        data = Path(args.data) if args.data else small_demos(base)
         s1 = measure(1, args, data, base, None)
         s2 = measure(2, args, data, base, str(base / "stage1"))
     print(json.dumps({"config": args.config, "batch_size": args.batch_size, "threads": args.threads,

@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import io
 import json
 import tempfile
 from pathlib import Path
@@ -36,20 +35,10 @@ import torch
 from slim_policy.train.loop import train
 from slim_policy.train.options import TrainOptions
 from slim_policy.train.plots import read_metrics
+from small_demos import small_demos   # benchmarks/ is on sys.path when run as a script
 
 KEYS = ("effective_rank", "top1_energy", "top5_energy", "token_cosine", "future_mse")
 PAPER = {"ema": (61.28, 0.097, 0.362, 0.071, 0.245), "no_ema": (13.95, 0.395, 0.674, 0.352, 0.166)}
-
-
-def _demos(base: Path) -> Path:
-    from slim_envs.cli import main
-
-    out = base / "demos"
-    with contextlib.redirect_stdout(io.StringIO()):
-        if main(["demos", "--tasks", "carrot_in_bowl", "--per-task", "2", "--image-size", "64", "--out", str(out),
-                 "--quiet"]):
-            raise SystemExit("slim-envs demos failed")
-    return out
 
 
 def run_one(args: argparse.Namespace, data: Path, out: Path, ema: bool) -> dict[str, float]:
@@ -86,7 +75,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     with contextlib.ExitStack() as stack:
         base = Path(args.out) if args.out else Path(stack.enter_context(tempfile.TemporaryDirectory()))
-        data = Path(args.data) if args.data else _demos(base)
+        data = Path(args.data) if args.data else small_demos(base)
         results = {"ema": run_one(args, data, base, True), "no_ema": run_one(args, data, base, False)}
     print(f"Stage-1 future-latent diagnostics, preset {args.config}, {args.steps} steps, batch {args.batch_size}, "
           f"{args.image_size} px, lr vision {args.lr_vision:g} / other {args.lr_other:g} "
