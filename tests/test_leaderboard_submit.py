@@ -9,15 +9,8 @@ import pytest
 
 import test_leaderboard_support as sup
 from slim_envs.cli import main as cli_main
-from slim_envs.leaderboard.db import database
 from slim_envs.leaderboard.grid import Grid
-from slim_envs.leaderboard.storage import list_entries
 from slim_envs.leaderboard.validate import SubmissionError, validate_results
-
-
-def _entries(url):
-    with database(url) as engine:
-        return list_entries(engine)
 
 
 @pytest.fixture(scope="module")
@@ -38,7 +31,7 @@ def test_a_real_run_is_stored_per_episode_and_marked(run_dir, db, capsys):
     assert _submit(run_dir, db, "--allow-partial", "--name", "expert", "--model-size-m", "0",
                    "--latency-ms", "1.5") == 0
     assert "stored entry 1 'expert'" in capsys.readouterr().out
-    (entry,) = _entries(db)
+    (entry,) = sup.entries(db)
     assert entry.partial and not entry.ranked and entry.uses_privileged and entry.has_action_logs
     assert entry.grid == Grid((sup.TASK,), sup.CONDITIONS, sup.TRIALS)
     results = sup.load(run_dir)
@@ -51,7 +44,7 @@ def test_an_exact_duplicate_is_rejected(run_dir, db, capsys):
     assert _submit(run_dir, db, "--allow-partial") == 0
     assert _submit(run_dir, db, "--allow-partial", "--name", "again") == 2
     assert "identical submission is already on the board as entry 1" in capsys.readouterr().err
-    assert len(_entries(db)) == 1
+    assert len(sup.entries(db)) == 1
 
 
 def test_episode_order_and_timings_do_not_matter(run_dir, db, tmp_path, capsys):
@@ -77,7 +70,7 @@ def test_a_partial_grid_needs_the_flag(run_dir, db, capsys):
     assert _submit(run_dir, db) == 2
     err = capsys.readouterr().err
     assert "the grid is incomplete" in err and "missing tasks plate_stack" in err and "--allow-partial" in err
-    assert _entries(db) == []
+    assert sup.entries(db) == []
 
 
 def test_an_explicit_small_required_grid_makes_a_complete_entry(run_dir):
@@ -140,7 +133,7 @@ def test_a_tampered_results_file_is_rejected_and_nothing_stored(run_dir, db, tmp
     assert "submission rejected, nothing stored" in err
     for part in (message,) if isinstance(message, str) else message:
         assert part in err, err
-    assert _entries(db) == []
+    assert sup.entries(db) == []
 
 
 def test_a_damaged_action_log_is_rejected(run_dir, tmp_path):

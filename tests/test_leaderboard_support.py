@@ -27,6 +27,14 @@ TRIALS = 1   # two episodes keep the suite fast; the layout pairing still spans 
 _RUN: dict = {}
 
 
+def entries(url: str) -> list:
+    """The board's entries in the database at ``url``."""
+    from slim_envs.leaderboard.db import database
+    from slim_envs.leaderboard.storage import list_entries
+    with database(url) as engine:
+        return list_entries(engine)
+
+
 def sample_run(base: Path) -> Path:
     """OUT directory of a real `eval` run: the scripted expert (short episodes, real milestones, and a
     privileged policy) on carrot_in_bowl x 2 conditions x 1 trial, with action logs."""

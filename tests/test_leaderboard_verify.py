@@ -8,13 +8,6 @@ import pytest
 import test_leaderboard_support as sup
 from slim_envs.cli import main as cli_main
 from slim_envs.leaderboard.board import build_board
-from slim_envs.leaderboard.db import database
-from slim_envs.leaderboard.storage import list_entries
-
-
-def _entries(url):
-    with database(url) as engine:
-        return list_entries(engine)
 
 
 @pytest.fixture(scope="module")
@@ -36,7 +29,7 @@ def test_a_genuine_entry_replays_exactly_and_the_board_says_so(run_dir, db, caps
     assert _cli("verify", "1", "--db", db, "--quiet") == 0
     out = capsys.readouterr().out
     assert "entry 1: replayed 2 episode(s); every one matches its record" in out
-    (row,) = build_board(_entries(db)).apart
+    (row,) = build_board(sup.entries(db)).apart
     assert row.replay() == "verified"
 
 
@@ -60,7 +53,7 @@ def test_forgeries_that_pass_submit_are_caught_by_verify(run_dir, db, tmp_path, 
     assert "milestones recorded" in nominal_line and "final_state_digest" not in nominal_line
     lighting_line = next(line for line in out.splitlines() if "carrot_in_bowl/lighting/0:" in line)
     assert "final_state_digest recorded" in lighting_line
-    (row,) = build_board(_entries(db)).apart
+    (row,) = build_board(sup.entries(db)).apart
     assert row.replay() == "FAILED"
 
 
