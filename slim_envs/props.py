@@ -101,10 +101,11 @@ def prop_doc(name: str, assets_dir=None) -> str:
 class Prop(composer.Entity):
     """One generated prop. Options: model_name (instance name, default the prop name), color (a variant
     from PropSpec.colors), rgba (overrides the main visual colour), mass (kg), friction (3-tuple),
-    solref (2-tuple) for the collision geoms. Friction defaults to the prop's own (plates: 0.4) or FRICTION."""
+    solref (2-tuple), solimp (3- or 5-tuple) and solmix for the collision geoms (a task stiffens a light
+    graspable prop's contacts with them). Friction defaults to the prop's own (plates: 0.4) or FRICTION."""
 
     def _build(self, name: str, model_name=None, color=None, rgba=None, mass=None, friction=None,
-               solref=SOLREF, assets_dir=None):
+               solref=SOLREF, solimp=None, solmix=None, assets_dir=None):
         root_dir = _assets_dir(assets_dir)
         meta = _meta(name, root_dir)
         folder = Path(root_dir) / "meshes" / name
@@ -138,6 +139,10 @@ class Prop(composer.Entity):
             share = part["volume"] / total_volume        # mass follows volume, so inertia follows shape
             common = dict(name=f"collision_{k}", group=COLLISION_GROUP, rgba=COLLISION_RGBA, friction=friction,
                           solref=solref, condim=condim, mass=total_mass * share)
+            if solimp is not None:
+                common["solimp"] = solimp
+            if solmix is not None:
+                common["solmix"] = solmix
             if "box" in part:
                 geom = self._mjcf_root.worldbody.add("geom", type="box", pos=part["box"]["pos"],
                                                      size=part["box"]["half"], **common)

@@ -48,12 +48,9 @@ class CarrotInBowl(TableTask):
     def build_scene(self) -> None:
         self.carrot_spec = prop_spec("carrot")
         self.bowl_spec = prop_spec("bowl")
-        self.carrot = self.add_object("carrot", make_prop("carrot"))
         # A two-point pinch of a round root can only resist it pivoting through torsional friction.
-        for geom in self.carrot.mjcf_model.find_all("geom"):
-            if geom.contype != 0 or geom.conaffinity != 0:
-                geom.friction = CARROT_FRICTION
-                geom.solref, geom.solimp, geom.solmix = CARROT_SOLREF, CARROT_SOLIMP, CARROT_SOLMIX
+        self.carrot = self.add_object("carrot", make_prop("carrot", friction=CARROT_FRICTION, solref=CARROT_SOLREF,
+                                                          solimp=CARROT_SOLIMP, solmix=CARROT_SOLMIX))
         self.bowl = self.add_object("bowl", make_prop("bowl", solref=CARROT_SOLREF))
 
     def initialize_layout(self, physics, rng: np.random.Generator) -> None:

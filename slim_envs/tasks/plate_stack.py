@@ -27,7 +27,7 @@ import itertools
 
 import numpy as np
 
-from slim_envs.props import FRICTION, make_prop, prop_spec
+from slim_envs.props import make_prop, prop_spec
 from slim_envs.tasks.base import Milestone, TableTask, TaskInfo
 from slim_envs.tasks.layout import place_on_table, sample_separated
 
@@ -75,14 +75,12 @@ class PlateStack(TableTask):
     def build_scene(self) -> None:
         self.plate_spec = prop_spec("plate")
         self.plates = {}
-        # The prop's own friction (PropSpec.friction; the common FRICTION for a spec without one).
-        sliding, _, rolling = getattr(self.plate_spec, "friction", FRICTION)
+        # The prop's own friction (PropSpec.friction), with more torsional friction for the grasp.
+        sliding, _, rolling = self.plate_spec.friction
         friction = (sliding, PLATE_TORSIONAL_FRICTION, rolling)
         for k, (name, color) in enumerate(zip(PLATES, PLATE_COLORS)):
-            plate = make_prop("plate", model_name=name, color=color, friction=friction, solref=PLATE_SOLREF)
-            for geom in plate.collision_geoms:
-                geom.solimp = PLATE_SOLIMP
-                geom.solmix = PLATE_SOLMIX
+            plate = make_prop("plate", model_name=name, color=color, friction=friction, solref=PLATE_SOLREF,
+                              solimp=PLATE_SOLIMP, solmix=PLATE_SOLMIX)
             self.plates[name] = self.add_object(name, plate)
             # Apart in the model's default pose too: physics.reset() puts every free body there before
             # the layout is applied, and three plates inside each other overflow the constraint arena.

@@ -68,10 +68,8 @@ class ToastToPlate(TableTask):
         self.toast_spec = prop_spec("toast")
         self.plate_spec = prop_spec("plate")
         self.toaster = self.add_object("toaster", make_prop("toaster"))
-        self.toast = self.add_object("toast", make_prop("toast", friction=TOAST_FRICTION, solref=TOAST_SOLREF))
-        for geom in self.toast.collision_geoms:
-            geom.solimp = TOAST_SOLIMP
-            geom.solmix = TOAST_SOLMIX
+        self.toast = self.add_object("toast", make_prop("toast", friction=TOAST_FRICTION, solref=TOAST_SOLREF,
+                                                        solimp=TOAST_SOLIMP, solmix=TOAST_SOLMIX))
         self.plate = self.add_object("plate", make_prop("plate"))
         self._toast_points_cache = None
 
