@@ -35,6 +35,7 @@ from typing import Any, Awaitable, Callable
 
 from websockets.asyncio.server import Request, Response, ServerConnection, serve
 from websockets.exceptions import ConnectionClosed
+from websockets.protocol import State
 from websockets.frames import CloseCode
 
 from slim_envs.policies import msgpack_numpy
@@ -172,6 +173,11 @@ class PolicyServer:
         try:
             await _unless_closed(ws, self._turn.acquire())
         except _ClientGone:
+            return
+        if ws.state is not State.OPEN:
+            # The client gave up while it waited (its close and our turn can land in the same loop pass):
+            # build no policy for a connection that is gone.
+            self._turn.release()
             return
         policy = None
         try:
