@@ -31,6 +31,8 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from slim_envs.demos.frames import FrameReader
+
 VIEWS = ("workspace_rgb", "wrist_rgb")
 IMAGE_DTYPES = ("uint8", "float32")
 
@@ -134,7 +136,7 @@ class DemoWindowDataset(Dataset):
             "file": self.demos[d][0], "demo": d, "t": t,
         }
         for view in self.views:
-            frames = group[f"obs/{view}"]
+            frames = FrameReader.of(group, view)   # decodes JPEG-stored views (slim_envs.demos.frames)
             sample[view] = self._image(frames[t])
             sample[f"future_{view}"] = self._image(frames[future])
         return sample

@@ -9,6 +9,7 @@ import sys
 import time
 from pathlib import Path
 
+import cv2
 import h5py
 import mujoco
 import numpy as np
@@ -17,6 +18,7 @@ import pytest
 import test_demos_support as sup
 from slim_envs import protocol
 from slim_envs.demos import layout
+from slim_envs.demos.frames import FrameReader
 from slim_envs.demos.generate import generate
 from slim_envs.demos.staging import plan
 
@@ -43,10 +45,13 @@ def test_file_has_the_documented_layout(ref):
             t = g.attrs["num_samples"]
             total += t
             assert g["actions"].shape == (t, 7) and g["actions"].dtype == np.float32
+            assert g.attrs["image_codec"] == "jpeg"   # the default (slim_envs.demos.frames)
             for view in layout.VIEWS:
                 ds = g[f"obs/{view}"]
-                assert ds.shape == (t, sup.SIZE, sup.SIZE, 3) and ds.dtype == np.uint8
-                assert ds.chunks == (1, sup.SIZE, sup.SIZE, 3) and ds.compression == "gzip"
+                assert ds.shape == (t,) and ds.dtype == h5py.vlen_dtype(np.dtype(np.uint8))
+                assert tuple(ds.attrs["frame_shape"]) == (sup.SIZE, sup.SIZE, 3)
+                frame = cv2.imdecode(ds[t // 2], cv2.IMREAD_COLOR)   # a standard JPEG file (BGR in OpenCV)
+                assert frame.shape == (sup.SIZE, sup.SIZE, 3)
             assert g["obs/proprio"].shape == (t, 17) and g["obs/proprio"].dtype == np.float32
             assert g["states"].shape == (t, env_args["state_size"]) and g["states"].dtype == np.float64
             assert g["dones"][-1] == 1 and g["dones"][:-1].sum() == 0
@@ -54,6 +59,32 @@ def test_file_has_the_documented_layout(ref):
             assert g.attrs["score"] == 1.0 and g.attrs["steps"] == t
             assert json.loads(g.attrs["milestones"])["carrot_in_bowl"] == t   # ends at full completion
         assert data.attrs["total"] == total
+        assert env_args["image_storage"]["codec"] == "jpeg"
+
+
+def test_gzip_codec_stores_lossless_frames_that_match_the_jpeg_ones(ref, tmp_path):
+    """--image-codec gzip: (T, S, S, 3) uint8 chunked per frame; the same trajectory as the JPEG run, and the
+    JPEG frames are close to the exact ones (quality 90, 4:4:4)."""
+    out = tmp_path / "gzip"
+    generate(sup.config(out, per_task=1, image_codec="gzip"), show_progress=False)
+    with h5py.File(sup.task_file(out), "r") as f, h5py.File(sup.task_file(ref), "r") as j:
+        g, jg = f["data/demo_0"], j["data/demo_0"]
+        assert g.attrs["image_codec"] == "gzip" and json.loads(f["data"].attrs["env_args"])["image_storage"]["codec"] == "gzip"
+        t = int(g.attrs["num_samples"])
+        assert np.array_equal(g["states"][()], jg["states"][()]) and np.array_equal(g["actions"][()], jg["actions"][()])
+        for view in layout.VIEWS:
+            ds = g[f"obs/{view}"]
+            assert ds.shape == (t, sup.SIZE, sup.SIZE, 3) and ds.dtype == np.uint8
+            assert ds.chunks == (1, sup.SIZE, sup.SIZE, 3) and ds.compression == "gzip"
+            exact, lossy = FrameReader.of(g, view).read_all(), FrameReader.of(jg, view).read_all()
+            psnr = np.mean([cv2.PSNR(a, b) for a, b in zip(exact, lossy)])
+            assert psnr > 33.0, psnr
+            assert all(FrameReader.of(jg, view).matches(s, exact[s]) for s in (0, t - 1))   # bytes re-encode exactly
+
+
+def test_an_unknown_codec_is_refused_before_anything_runs(tmp_path):
+    with pytest.raises(ValueError, match="unknown image codec 'png'"):
+        generate(sup.config(tmp_path / "x", image_codec="png"), show_progress=False)
 
 
 def test_demos_use_the_demo_seed_streams_in_candidate_order(ref):
@@ -79,11 +110,12 @@ def test_observations_are_recorded_before_each_action(ref):
         with h5py.File(sup.task_file(ref), "r") as f:
             g = f["data/demo_0"]
             assert np.array_equal(g["states"][0], get_state(env.physics))
-            assert np.array_equal(g["obs/workspace_rgb"][0], ts.observation["workspace_rgb"])
+            assert FrameReader.of(g, "workspace_rgb").matches(0, ts.observation["workspace_rgb"])
+            assert not FrameReader.of(g, "workspace_rgb").matches(1, ts.observation["workspace_rgb"])
             assert np.array_equal(g["obs/proprio"][0], ts.observation["proprio"])
             ts = env.step(g["actions"][0])
             assert np.array_equal(g["states"][1], get_state(env.physics))
-            assert np.array_equal(g["obs/wrist_rgb"][1], ts.observation["wrist_rgb"])
+            assert FrameReader.of(g, "wrist_rgb").matches(1, ts.observation["wrist_rgb"])
     finally:
         env.close()
 

@@ -1,6 +1,7 @@
 """The training loader: windows equal the stored demo (padding and mask at the end), with DataLoader workers."""
 from __future__ import annotations
 
+import cv2
 import h5py
 import numpy as np
 import pytest
@@ -20,8 +21,12 @@ def ref(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def stored(ref):
+    """Each demo's arrays, its JPEG frames decoded here by OpenCV directly (not through the loader's reader)."""
+    def frames(ds):
+        return np.stack([cv2.imdecode(x, cv2.IMREAD_COLOR)[..., ::-1] for x in ds[()]])   # BGR -> RGB
     with h5py.File(sup.task_file(ref), "r") as f:
-        return [{k: f[f"data/demo_{i}/{k}"][()] for k in ("actions", "obs/proprio", "obs/workspace_rgb", "obs/wrist_rgb")}
+        return [{**{k: f[f"data/demo_{i}/{k}"][()] for k in ("actions", "obs/proprio")},
+                 **{k: frames(f[f"data/demo_{i}/{k}"]) for k in ("obs/workspace_rgb", "obs/wrist_rgb")}}
                 for i in range(sup.PER_TASK)]
 
 

@@ -11,6 +11,7 @@ import pytest
 import test_demos_support as sup
 from slim_envs.cli import main as cli_main
 from slim_envs.demos import layout
+from slim_envs.demos.frames import FrameReader
 from slim_envs.demos.rerender import rerender
 from slim_envs.demos.verify import verify_dir
 
@@ -28,7 +29,8 @@ def one_demo(ref, tmp_path_factory):
 def _demo(path, name="demo_0") -> dict:
     with h5py.File(path, "r") as f:
         g = f["data"][name]
-        return {"attrs": dict(g.attrs), **{k: g[k][()] for k in ("actions", "obs/proprio", "states", "obs/wrist_rgb")}}
+        return {"attrs": dict(g.attrs), **{k: g[k][()] for k in ("actions", "obs/proprio", "states")},
+                "obs/wrist_rgb": FrameReader.of(g, "wrist_rgb").read_all()}
 
 
 def _joint_qpos(condition: str, state: np.ndarray) -> dict[str, np.ndarray]:
@@ -95,3 +97,16 @@ def test_cli_lists_the_demos_commands(capsys):
     text = capsys.readouterr().out
     for word in ("verify", "rerender", "info", "--per-task", "--workers", "--backend", "--image-size", "--conditions"):
         assert word in text
+
+
+def test_rerender_to_gzip_remakes_exact_lossless_frames_of_a_jpeg_demo(one_demo, tmp_path):
+    """States are the ground truth: a JPEG-stored demo rerendered with --image-codec gzip gets the exact
+    frames a fresh render gives (verify --images compares them bit for bit)."""
+    out = tmp_path / "lossless"
+    rerender(str(one_demo), "lighting", str(out), image_codec="gzip", show_progress=False)
+    with h5py.File(out / layout.file_name(sup.TASK, "lighting"), "r") as f:
+        g = f["data/demo_0"]
+        assert g.attrs["image_codec"] == "gzip" and g["obs/wrist_rgb"].ndim == 4
+        assert json.loads(f["data"].attrs["env_args"])["image_storage"]["codec"] == "gzip"
+    report = verify_dir(str(out), images=True)
+    assert report.ok, report.text()

@@ -70,14 +70,31 @@ def test_wrong_shape_and_dtype_are_named(damaged):
     assert "demo_0: obs/proprio has dtype float64, expected float32" in text
 
 
-def test_damaged_chunk_is_named(damaged):
-    with h5py.File(sup.task_file(damaged), "r") as f:
-        offset = f["data/demo_1/obs/workspace_rgb"].id.get_chunk_info(3).byte_offset
-    with open(sup.task_file(damaged), "r+b") as f:   # scribble over one compressed image chunk
+def test_damaged_jpeg_frame_is_named_with_its_step(damaged):
+    path = sup.task_file(damaged)
+    with h5py.File(path, "r") as f:
+        frame = f["data/demo_1/obs/workspace_rgb"][3].tobytes()
+    raw = path.read_bytes()
+    assert raw.count(frame) == 1
+    offset = raw.index(frame)
+    with open(path, "r+b") as f:   # scribble over the frame's JPEG header (in HDF5's heap)
+        f.seek(offset)
+        f.write(b"\x00" * 64)
+    text = _problems(damaged, replay=False)
+    assert "demo_1: obs/workspace_rgb[3]: not a decodable JPEG image (corrupted frame)" in text
+
+
+def test_damaged_gzip_chunk_is_named(tmp_path):
+    from slim_envs.demos.generate import generate
+    out = tmp_path / "gzip"
+    generate(sup.config(out, per_task=1, image_codec="gzip"), show_progress=False)
+    with h5py.File(sup.task_file(out), "r") as f:
+        offset = f["data/demo_0/obs/workspace_rgb"].id.get_chunk_info(3).byte_offset
+    with open(sup.task_file(out), "r+b") as f:   # scribble over one compressed image chunk
         f.seek(offset + 16)
         f.write(b"\xff" * 64)
-    text = _problems(damaged, replay=False)
-    assert "demo_1: reading obs/workspace_rgb failed" in text
+    text = _problems(out, replay=False)
+    assert "demo_0: reading obs/workspace_rgb failed" in text
 
 
 def test_edited_action_is_caught_by_the_replay(damaged):

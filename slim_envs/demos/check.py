@@ -15,6 +15,7 @@ import h5py
 import numpy as np
 
 from slim_envs.demos import layout
+from slim_envs.demos.frames import CODECS, codec_of
 from slim_envs.spec import ACTION_DIM, PROPRIO_DIM
 
 
@@ -101,7 +102,10 @@ def _env_args(data: h5py.Group) -> tuple[dict, list[str]]:
 def _check_demo(group: h5py.Group, env_args: dict) -> tuple[list[str], int]:
     problems = [f"missing attribute {a!r}" for a in layout.DEMO_ATTRS if a not in group.attrs]
     image_size = int(group.attrs.get("image_size", env_args.get("env_kwargs", {}).get("image_size", 0)) or 0)
-    schema = layout.dataset_schema(image_size, PROPRIO_DIM, env_args.get("state_size"))
+    codec = codec_of(group)
+    if codec not in CODECS:
+        return [f"unknown image_codec {codec!r} (expected one of {', '.join(CODECS)})"], 0
+    schema = layout.dataset_schema(image_size, PROPRIO_DIM, env_args.get("state_size"), codec)
     length = None
     if "actions" in group and isinstance(group["actions"], h5py.Dataset):
         length = group["actions"].shape[0] if group["actions"].ndim else None
@@ -125,11 +129,29 @@ def _check_demo(group: h5py.Group, env_args: dict) -> tuple[list[str], int]:
         problems.append("the demo has no steps")
     if not problems:
         problems += _read_back(group, schema)
+    if not problems and codec == "jpeg":
+        problems += _decode_back(group, image_size)
     if not problems and group["dones"][-1] != 1:
         problems.append("dones[-1] is not 1")
     if not problems and not np.all(np.abs(group["actions"][()]) <= 1.0):
         problems.append(f"actions outside [-1, 1] (the {ACTION_DIM}-D action range)")
     return problems, int(length or 0)
+
+
+def _decode_back(group: h5py.Group, image_size: int) -> list[str]:
+    """Decode every JPEG frame: a damaged frame, or one of the wrong size, is named with its step."""
+    from slim_envs.demos.frames import FrameReader
+    expected = (image_size, image_size, 3)
+    for view in layout.VIEWS:
+        reader = FrameReader.of(group, view)
+        if reader.frame_shape != expected:
+            return [f"obs/{view} says its frames are {reader.frame_shape}, expected {expected}"]
+        for t in range(len(reader)):
+            try:
+                reader[t]
+            except ValueError as exc:
+                return [f"obs/{view}[{t}]: {exc}"]
+    return []
 
 
 def _read_back(group: h5py.Group, schema: dict) -> list[str]:

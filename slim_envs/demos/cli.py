@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 
+from slim_envs.demos.layout import CODECS, DEFAULT_CODEC
 from slim_envs.spec import IMAGE_SIZE
 
 
@@ -30,7 +31,7 @@ def cmd_generate(args) -> int:
                      conditions=_names("condition", args.conditions, available_conditions()),
                      per_task=args.per_task, out=args.out, workers=args.workers, backend=args.backend,
                      ray_address=args.ray_address, image_size=args.image_size, render_mode=args.render_mode,
-                     max_candidates=args.max_candidates)
+                     image_codec=args.image_codec, max_candidates=args.max_candidates)
     reports = generate(cfg, show_progress=not args.quiet)
     print(report_table(reports))
     unfinished = [r for r in reports if r.status != "built"]
@@ -54,7 +55,8 @@ def cmd_verify(args) -> int:
 def cmd_rerender(args) -> int:
     from slim_envs.demos.rerender import rerender
     summaries = rerender(args.dir, args.condition, args.out, workers=args.workers, image_size=args.image_size,
-                         render_mode=args.render_mode, backend=args.backend, show_progress=not args.quiet)
+                         render_mode=args.render_mode, image_codec=args.image_codec, backend=args.backend,
+                         show_progress=not args.quiet)
     for s in summaries:
         note = " (already complete)" if s["skipped"] else (
             f"; {s['interpenetration_steps']} step(s) where the arm or a task object passes through a body "
@@ -84,6 +86,9 @@ def add_demos_parser(subparsers) -> None:
     p.add_argument("--ray-address", default=None, help="Ray cluster to join ('auto' or HOST:PORT)")
     p.add_argument("--image-size", type=_positive, default=IMAGE_SIZE, help=f"pixels (default {IMAGE_SIZE})")
     p.add_argument("--render-mode", choices=("fast", "pretty"), default="fast")
+    p.add_argument("--image-codec", choices=CODECS, default=DEFAULT_CODEC,
+                   help="jpeg (default: quality 90, 4:4:4, ~14 KB per 224-px frame) or gzip (lossless, ~55 KB); "
+                   "states are stored either way, so 'demos rerender' can remake exact frames")
     p.add_argument("--max-candidates", type=_positive, default=None,
                    help="candidate seeds to try per task x condition (default 2 x per-task + 10)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -105,6 +110,9 @@ def add_demos_parser(subparsers) -> None:
     s.add_argument("--backend", choices=("local", "ray"), default="local")
     s.add_argument("--image-size", type=_positive, default=None, help="pixels (default: the source's)")
     s.add_argument("--render-mode", choices=("fast", "pretty"), default="fast")
+    s.add_argument("--image-codec", choices=CODECS, default=None,
+                   help="jpeg or gzip (lossless; default: the source's). Frames are rendered from the stored "
+                   "states, so gzip gives exact lossless frames of JPEG-stored demos")
     s.add_argument("--quiet", action="store_true")
     s.set_defaults(func=cmd_rerender)
 

@@ -14,6 +14,8 @@ from pathlib import Path
 
 from slim_envs import protocol
 from slim_envs.demos import layout, staging, worker
+from slim_envs.demos.frames import check_codec
+from slim_envs.demos.layout import DEFAULT_CODEC
 from slim_envs.parallel import execute
 from slim_envs.demos.h5write import build_task_file
 from slim_envs.demos.record import CandidateKey
@@ -33,6 +35,7 @@ class DemoConfig:
     ray_address: str | None = None
     image_size: int = 224
     render_mode: str = "fast"
+    image_codec: str = DEFAULT_CODEC
     max_candidates: int | None = None     # default: 2 * per_task + 10
 
     @property
@@ -43,7 +46,7 @@ class DemoConfig:
         """What must match for demos already in the directory to be reused."""
         return {"kind": "slim-bench demos", "format_version": layout.FORMAT_VERSION,
                 "protocol": protocol.PROTOCOL_VERSION, "image_size": self.image_size,
-                "render_mode": self.render_mode}
+                "render_mode": self.render_mode, "image_codec": self.image_codec}
 
 
 @dataclasses.dataclass
@@ -63,6 +66,7 @@ class StemReport:
 def generate(cfg: DemoConfig, *, show_progress: bool = True) -> list[StemReport]:
     if cfg.per_task < 1:
         raise ValueError(f"--per-task must be >= 1, got {cfg.per_task}")
+    check_codec(cfg.image_codec)
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     check_run_identity(out, cfg)
@@ -85,7 +89,7 @@ def generate(cfg: DemoConfig, *, show_progress: bool = True) -> list[StemReport]
             if bar is None:   # created once the resumed count is known, so its ETA only counts new demos
                 done = sum(r.demos if r.status == "built" else kept[c] for c, r in reports.items())
                 bar = _progress_bar(len(stores) * cfg.per_task, done, show_progress)
-            for outcome, image in execute(worker.init, (cfg.image_size, cfg.render_mode), worker.run, todo,
+            for outcome, image in execute(worker.init, (cfg.image_size, cfg.render_mode, cfg.image_codec), worker.run, todo,
                                           workers=cfg.workers, backend=cfg.backend, ray_address=cfg.ray_address):
                 cell = (outcome["task"], outcome["condition"])
                 stores[cell].commit(outcome, image)
@@ -139,7 +143,8 @@ def _build(store: staging.StemStore, selected: tuple[int, ...], sources: dict, c
     """Write the task file from the selection, unless it already holds exactly that selection."""
     if store.built_candidates() != list(selected):
         state_size = _state_size(sources[selected[0]])
-        env_args = layout.env_args(store.task, store.condition, cfg.image_size, cfg.render_mode, state_size)
+        env_args = layout.env_args(store.task, store.condition, cfg.image_size, cfg.render_mode, state_size,
+                                   image_codec=cfg.image_codec)
         build_task_file(store.final_path, [sources[j] for j in selected], env_args)
     store.clear_staged()
 

@@ -15,17 +15,18 @@ from typing import Callable, Iterable
 import h5py
 import numpy as np
 
-from slim_envs.demos import layout
+from slim_envs.demos import frames, layout
 from slim_envs.demos.record import DemoArrays
 
 STAGED_GROUP = "demo"
 
 
 def write_demo(group: h5py.Group, demo: DemoArrays) -> None:
+    codec = str(demo.attrs.get("image_codec", "gzip"))
     for path, array in demo.datasets.items():
         array = np.ascontiguousarray(array)
         if path.startswith("obs/") and path[4:] in layout.VIEWS:
-            group.create_dataset(path, data=array, chunks=(1,) + array.shape[1:], **layout.IMAGE_COMPRESSION)
+            frames.write_frames(group, path, array, codec)
         else:
             group.create_dataset(path, data=array, **layout.ARRAY_COMPRESSION)
     for name, value in demo.attrs.items():

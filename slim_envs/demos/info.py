@@ -14,6 +14,7 @@ import numpy as np
 
 from slim_envs.demos import layout
 from slim_envs.demos.check import demo_files, open_demo_file
+from slim_envs.demos.frames import codec_of
 from slim_envs.demos.staging import is_kept
 from slim_envs.evaluation.runner import write_json_atomic, load_episodes
 
@@ -40,10 +41,11 @@ def collect(directory: str) -> dict:
                 actions.append(data[n]["actions"][()])
                 proprio.append(data[n]["obs/proprio"][()])
             env_args = json.loads(data.attrs["env_args"])
+            codec = codec_of(data[names[0]]) if names else "-"
         size = path.stat().st_size
         files[path.name] = {
             "task": env_args["env_kwargs"]["task"], "condition": env_args["env_kwargs"]["condition"],
-            "image_size": env_args["env_kwargs"]["image_size"], "demos": len(names), "steps": int(sum(lengths)),
+            "image_size": env_args["env_kwargs"]["image_size"], "image_codec": codec, "demos": len(names), "steps": int(sum(lengths)),
             "length": {"min": int(min(lengths)), "median": float(np.median(lengths)), "max": int(max(lengths))}
             if lengths else None,
             "bytes": size, "bytes_per_demo": size // max(1, len(names)), "bytes_per_step": size // max(1, sum(lengths)),
@@ -74,13 +76,14 @@ def write_stats(directory: str, info: dict) -> Path:
 
 
 def text(info: dict) -> str:
-    lines = ["| file | demos | steps | length min/median/max | size | per demo | expert success |",
-             "|---|---|---|---|---|---|---|"]
+    lines = ["| file | demos | steps | length min/median/max | images | size | per demo | per step | expert success |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for name, f in info["files"].items():
         ln = f["length"]
         expert = f"{100 * f['expert']['success_rate']:.0f}% of {f['expert']['attempts']}" if f["expert"] else "-"
         lines.append(f"| {name} | {f['demos']} | {f['steps']} | {ln['min']}/{ln['median']:g}/{ln['max']} | "
-                     f"{_size(f['bytes'])} | {_size(f['bytes_per_demo'])} | {expert} |")
+                     f"{f['image_size']} px {f['image_codec']} | {_size(f['bytes'])} | {_size(f['bytes_per_demo'])} | "
+                     f"{_size(f['bytes_per_step'])} | {expert} |")
     lines.append(f"\ntotal: {info['demos']} demos, {info['steps']} steps, {_size(info['bytes'])}")
     a = info["action"]
     lines.append("action percentiles (p1 .. p99) per dimension:")

@@ -5,8 +5,9 @@ One HDF5 file per (task, condition): ``<task>.hdf5`` for nominal, ``<task>.<cond
     data                                   group; attrs: total (sum of num_samples), env_args (JSON)
     data/demo_<i>                          i = 0, 1, ... in seed-rule order (see ``slim_envs.demos``)
         actions            (T, 7)  float32  a_t, exactly what the environment executed (clipped to [-1, 1])
-        obs/workspace_rgb  (T, S, S, 3) uint8   obs_t, rendered BEFORE a_t; row 0 is the top
-        obs/wrist_rgb      (T, S, S, 3) uint8
+        obs/workspace_rgb  (T,) JPEG files, or (T, S, S, 3) uint8 (gzip); obs_t rendered BEFORE a_t, row 0
+                           the top; the demo's image_codec attribute says which (slim_envs.demos.frames)
+        obs/wrist_rgb      the same
         obs/proprio        (T, 17) float32  slim_envs.spec.PROPRIO_LAYOUT
         states             (T, N)  float64  mj_getState(mjSTATE_INTEGRATION) taken with obs_t
         rewards            (T,)    float32  score increase caused by a_t (robomimic convention)
@@ -25,6 +26,8 @@ import numpy as np
 FORMAT_VERSION = 1
 SUFFIX = ".hdf5"
 VIEWS = ("workspace_rgb", "wrist_rgb")
+CODECS = ("jpeg", "gzip")   # how views are stored: slim_envs.demos.frames
+DEFAULT_CODEC = "jpeg"
 
 # MuJoCo state stored per step. INTEGRATION is MuJoCo's "everything mj_step reads": the full physics state
 # (time, qpos, qvel, act, plugin state), the user inputs (ctrl, applied forces, mocap, equality activations,
@@ -33,11 +36,10 @@ VIEWS = ("workspace_rgb", "wrist_rgb")
 # does that) rather than from a mid-episode state.
 STATE_SPEC_NAME = "mjSTATE_INTEGRATION"
 
-# Images: one frame per chunk (random access to a frame decompresses one frame), gzip level 4. Measured on
-# a 133-step carrot_in_bowl demo at 224x224 (both views, 40 MB raw): none 40.1 MB, lzf 22.1 MB (1.2 ms
-# write / 0.8 ms read per frame), gzip-1 16.5 MB, gzip-4 14.6 MB (~5 ms write / ~2.5 ms read), gzip-9
-# 14.0 MB (18 ms write). gzip-4 is the knee; lzf's extra 50% on disk costs more than its faster reads save.
-IMAGE_COMPRESSION = {"compression": "gzip", "compression_opts": 4}
+# Images: see slim_envs.demos.frames (JPEG q90 by default, gzip-4 lossless on request). For the lossless
+# codec, measured on a 133-step carrot_in_bowl demo at 224x224 (both views, 40 MB raw): none 40.1 MB, lzf
+# 22.1 MB (1.2 ms write / 0.8 ms read per frame), gzip-1 16.5 MB, gzip-4 14.6 MB (~5 ms write / ~2.5 ms
+# read), gzip-9 14.0 MB (18 ms write): gzip-4 is the knee.
 ARRAY_COMPRESSION = {"compression": "gzip", "compression_opts": 4}
 
 
@@ -77,12 +79,16 @@ def sorted_demo_names(names) -> list[str]:
     return [n for _, n in sorted(out)]
 
 
-def dataset_schema(image_size: int, proprio_dim: int, state_size: int | None) -> dict[str, tuple[tuple, np.dtype]]:
+def dataset_schema(image_size: int, proprio_dim: int, state_size: int | None,
+                   image_codec: str = "gzip") -> dict[str, tuple[tuple, np.dtype]]:
     """Per-step datasets: path -> (shape after the time axis, dtype). ``state_size`` None: not checked."""
+    import h5py
+    image = (((), h5py.vlen_dtype(np.dtype(np.uint8))) if image_codec == "jpeg"
+             else ((image_size, image_size, 3), np.dtype(np.uint8)))
     return {
         "actions": ((7,), np.dtype(np.float32)),
-        "obs/workspace_rgb": ((image_size, image_size, 3), np.dtype(np.uint8)),
-        "obs/wrist_rgb": ((image_size, image_size, 3), np.dtype(np.uint8)),
+        "obs/workspace_rgb": image,
+        "obs/wrist_rgb": image,
         "obs/proprio": ((proprio_dim,), np.dtype(np.float32)),
         "states": ((state_size,) if state_size is not None else None, np.dtype(np.float64)),
         "rewards": ((), np.dtype(np.float32)),
@@ -103,7 +109,7 @@ DEMO_ATTRS = (
     "score", "milestones",  # milestones: JSON {name: control step first verified}
     "steps",
     "layout_digest", "final_state_digest",
-    "protocol_version", "image_size", "render_mode", "control_hz", "mujoco_version", "assets_sha256",
+    "protocol_version", "image_size", "image_codec", "render_mode", "control_hz", "mujoco_version", "assets_sha256",
 )
 RERENDER_ATTRS = (
     "rerendered_from",          # "<source file>/demo_<i>"
@@ -111,10 +117,12 @@ RERENDER_ATTRS = (
 )
 
 
-def env_args(task: str, condition: str, image_size: int, render_mode: str, state_size: int, **extra) -> str:
+def env_args(task: str, condition: str, image_size: int, render_mode: str, state_size: int,
+             image_codec: str = "jpeg", **extra) -> str:
     """The ``data`` group's env_args JSON: how to rebuild the environment the demos came from. ``extra``
     (e.g. ``physics_condition`` and ``rerendered_from`` of a rerendered file) is merged in."""
     from slim_envs import protocol
+    from slim_envs.demos import frames
     from slim_envs.demos.provenance import environment_facts
     from slim_envs.spec import CONTROL_HZ, PROPRIO_LAYOUT
     facts = environment_facts()
@@ -133,7 +141,11 @@ def env_args(task: str, condition: str, image_size: int, render_mode: str, state
         "state_size": int(state_size),
         "obs_before_action": True,
         "final_obs_stored": False,
-        "image_storage": {"layout": "(T, S, S, 3) uint8, row 0 top", "chunks": "(1, S, S, 3)", **IMAGE_COMPRESSION},
+        "image_storage": ({"codec": "jpeg", "layout": "(T,) vlen uint8, each a JPEG file of an (S, S, 3) RGB frame, "
+                           "row 0 top", "quality": frames.JPEG_QUALITY, "chroma": "4:4:4"}
+                          if image_codec == "jpeg" else
+                          {"codec": "gzip", "layout": "(T, S, S, 3) uint8, row 0 top", "chunks": "(1, S, S, 3)",
+                           **frames.GZIP}),
         "seed_rule": SEED_RULE,
         **facts,
         **extra,

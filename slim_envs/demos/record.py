@@ -59,7 +59,8 @@ def candidate_seeds(key: CandidateKey) -> dict[str, int]:
             "policy_seed": protocol.policy_seed(key.task, key.index, key.condition, demo=True)}
 
 
-def record_candidate(env, policy, key: CandidateKey, *, image_size: int, render_mode: str) -> tuple[dict, DemoArrays]:
+def record_candidate(env, policy, key: CandidateKey, *, image_size: int, render_mode: str,
+                     image_codec: str = "jpeg") -> tuple[dict, DemoArrays]:
     """Run the expert on candidate ``key``; returns (outcome record, the recorded arrays)."""
     seeds = candidate_seeds(key)
     env.set_trial(key.index)
@@ -95,7 +96,7 @@ def record_candidate(env, policy, key: CandidateKey, *, image_size: int, render_
         "score": summary["score"], "milestones": json.dumps(summary["milestones"], sort_keys=True),
         "steps": summary["steps"], "layout_digest": summary["layout_digest"],
         "final_state_digest": summary["final_state_digest"], "protocol_version": protocol.PROTOCOL_VERSION,
-        "image_size": image_size, "render_mode": render_mode, "control_hz": CONTROL_HZ,
+        "image_size": image_size, "image_codec": image_codec, "render_mode": render_mode, "control_hz": CONTROL_HZ,
         "mujoco_version": facts["mujoco_version"], "assets_sha256": facts["assets_sha256"],
     }
     outcome = {"task": key.task, "condition": key.condition, "candidate": key.index, "score": summary["score"],

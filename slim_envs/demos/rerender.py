@@ -27,6 +27,7 @@ from slim_envs.parallel import execute
 from slim_envs.demos.h5write import build_task_file, demo_file_image, staged_source
 from slim_envs.demos.record import DemoArrays
 from slim_envs.demos.staging import StemStore
+from slim_envs.demos.frames import check_codec, codec_of
 from slim_envs.demos.state_map import StateMap
 from slim_envs.demos.views import OverlapCounter, body_names, render_views, seeded_base_state, set_state
 from slim_envs.evaluation.runner import check_run_identity
@@ -38,11 +39,12 @@ COPIED = ("actions", "obs/proprio", "rewards", "dones")
 class RerenderSettings:
     image_size: int | None     # None: each source file's own
     render_mode: str
+    image_codec: str | None = None   # None: each source demo's own
 
     def run_identity(self) -> dict:
         """What must match for staged demos of an interrupted rerender to be reused."""
         return {"kind": "slim-bench demos rerender", "format_version": layout.FORMAT_VERSION,
-                "image_size": self.image_size, "render_mode": self.render_mode}
+                "image_size": self.image_size, "render_mode": self.render_mode, "image_codec": self.image_codec}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -55,9 +57,10 @@ class RerenderJob:
 _WORKER: dict = {}
 
 
-def init(condition: str, image_size: int | None, render_mode: str) -> None:
+def init(condition: str, image_size: int | None, render_mode: str, image_codec: str | None = None) -> None:
     _WORKER.clear()
-    _WORKER.update(condition=condition, image_size=image_size, render_mode=render_mode, envs={}, maps={})
+    _WORKER.update(condition=condition, image_size=image_size, render_mode=render_mode, image_codec=image_codec,
+                   envs={}, maps={})
 
 
 def _env(task: str, condition: str, image_size: int | None, render: bool):
@@ -99,6 +102,7 @@ def run(job: RerenderJob) -> tuple[dict, bytes]:
         mapped.append(new)
     datasets = {**{f"obs/{v}": np.stack(frames[v]) for v in layout.VIEWS}, **copied, "states": np.stack(mapped)}
     attrs.update(condition=condition, image_size=size, render_mode=_WORKER["render_mode"],
+                 image_codec=_WORKER["image_codec"] or str(attrs.get("image_codec", "gzip")),
                  perturbation_seed=np.uint64(protocol.perturbation_seed(task, candidate, condition, demo=True)),
                  rerendered_from=f"{Path(job.source).name}/{job.demo}", interpenetration_steps=int(overlapping))
     record = {"task": task, "condition": condition, "candidate": job.out_index, "score": float(attrs["score"]),
@@ -107,7 +111,8 @@ def run(job: RerenderJob) -> tuple[dict, bytes]:
 
 
 def rerender(source_dir: str, condition: str, out_dir: str, *, workers: int = 1, backend: str = "local",
-             image_size: int | None = None, render_mode: str = "fast", show_progress: bool = True) -> list[dict]:
+             image_size: int | None = None, render_mode: str = "fast", image_codec: str | None = None,
+             show_progress: bool = True) -> list[dict]:
     """Rerender every task file of ``source_dir`` into ``out_dir``; returns one summary per output file."""
     from slim_envs.conditions import available_conditions
     protocol.check_name("condition", condition, available_conditions())
@@ -122,7 +127,9 @@ def rerender(source_dir: str, condition: str, out_dir: str, *, workers: int = 1,
             raise ValueError(f"{path} already shows {condition}; choose another --out or condition")
         plans.append((path, demos, env_args, store))
     out.mkdir(parents=True, exist_ok=True)
-    settings = RerenderSettings(image_size, render_mode)
+    if image_codec is not None:
+        check_codec(image_codec)
+    settings = RerenderSettings(image_size, render_mode, image_codec)
     check_run_identity(out, settings)
     return [_rerender_file(path, demos, env_args, store, condition, settings, workers, backend, show_progress)
             for path, demos, env_args, store in plans]
@@ -141,7 +148,7 @@ def _rerender_file(path: Path, demos: list[str], env_args: dict, store: StemStor
     bar = tqdm(total=len(demos), initial=len(done), unit="demo", desc=f"rerender {store.stem}",
                disable=not show_progress, dynamic_ncols=True, file=sys.stderr)
     try:
-        for record, image in execute(init, (condition, settings.image_size, settings.render_mode), run, jobs,
+        for record, image in execute(init, (condition, settings.image_size, settings.render_mode, settings.image_codec), run, jobs,
                                      workers=workers, backend=backend):
             store.commit(record, image)
             done[int(record["candidate"])] = record
@@ -151,9 +158,9 @@ def _rerender_file(path: Path, demos: list[str], env_args: dict, store: StemStor
     sources = [staged_source(store.staged_path(i)) for i in range(len(demos))]
     f, group = sources[0]()
     with f:
-        state_size, size = int(group["states"].shape[1]), int(group.attrs["image_size"])
+        state_size, size, codec = int(group["states"].shape[1]), int(group.attrs["image_size"]), codec_of(group)
     physics = env_args.get("physics_condition", env_args["env_kwargs"]["condition"])
-    args = layout.env_args(store.task, condition, size, settings.render_mode, state_size,
+    args = layout.env_args(store.task, condition, size, settings.render_mode, state_size, image_codec=codec,
                            physics_condition=physics, rerendered_from=path.name)
     build_task_file(store.final_path, sources, args)
     store.clear_staged()

@@ -4,7 +4,8 @@ A demo is replayed in the environment of its ``physics_condition`` with its cand
 seeded reset must give ``states[0]``, every action must lead to the stored next state (compared exactly,
 after mapping to the stored layout for a rerendered demo), and the end must match the stored score,
 milestones, step count and final state digest. ``images=True`` also re-renders every frame from the
-stored states under the demo's condition and compares it exactly.
+stored states under the demo's condition and compares it exactly (for JPEG demos: the stored bytes with
+the fresh render's encoding).
 """
 from __future__ import annotations
 
@@ -17,6 +18,7 @@ import numpy as np
 
 from slim_envs.demos import layout
 from slim_envs.demos.check import DemoCheck, check_file, demo_files, open_demo_file
+from slim_envs.demos.frames import FrameReader
 from slim_envs.demos.provenance import environment_facts
 from slim_envs.demos.record import get_state
 
@@ -97,7 +99,7 @@ def replay_demo(envs: _Envs, path: Path, demo: str, *, images: bool = False) -> 
         group = f["data"][demo]
         attrs = dict(group.attrs)
         actions, states = group["actions"][()], group["states"][()]
-        frames = {v: group[f"obs/{v}"] for v in layout.VIEWS} if images else None
+        frames = {v: FrameReader.of(group, v) for v in layout.VIEWS} if images else None
         task, candidate = str(attrs["task"]), int(attrs["candidate"])
         condition, physics_condition = str(attrs["condition"]), str(attrs["physics_condition"])
         env = envs.get(task, physics_condition)
@@ -149,6 +151,6 @@ def _check_frames(env, candidate: int, states: np.ndarray, frames) -> list[str]:
     for t, state in enumerate(states):
         set_state(env, state)
         for view, image in render_views(env).items():
-            if not np.array_equal(image, frames[view][t]):
-                return [f"obs/{view}[{t}] differs from a fresh render of states[{t}]"]
+            if not frames[view].matches(t, image):
+                return [f"obs/{view}[{t}] differs from a fresh render of states[{t}] ({frames[view].codec})"]
     return []

@@ -12,9 +12,9 @@ from slim_envs.demos.staging import is_kept
 _WORKER: dict = {}
 
 
-def init(image_size: int, render_mode: str) -> None:
+def init(image_size: int, render_mode: str, image_codec: str = "jpeg") -> None:
     _WORKER.clear()
-    _WORKER.update(image_size=image_size, render_mode=render_mode, envs={}, policy=None)
+    _WORKER.update(image_size=image_size, render_mode=render_mode, image_codec=image_codec, envs={}, policy=None)
 
 
 def run(key: CandidateKey) -> tuple[dict, bytes | None]:
@@ -31,7 +31,7 @@ def run(key: CandidateKey) -> tuple[dict, bytes | None]:
         _WORKER["policy"] = ExpertPolicy()
     try:
         outcome, demo = record_candidate(envs[cell], _WORKER["policy"], key, image_size=_WORKER["image_size"],
-                                         render_mode=_WORKER["render_mode"])
+                                         render_mode=_WORKER["render_mode"], image_codec=_WORKER["image_codec"])
     except PhysicsError as exc:
         # A layout whose simulation diverges is a failed candidate like any other (it is deterministic);
         # every other exception is a bug or a broken setup and stops the run.

@@ -1,13 +1,15 @@
 """The full tiny run: demonstrations of all five tasks, Stage 1, then Stage 2 from it. Resumable.
 
-    MUJOCO_GL=egl PYTHONPATH=. .venv/bin/python -m slim_policy.train.tiny_run --out runs/tiny
+    MUJOCO_GL=egl PYTHONPATH=. .venv/bin/python -m slim_policy.train.tiny_run --out runs/tiny [--demos DIR]
 
 does, in order (each phase skips what is already done, so re-running the same command after an
 interruption resumes where it stopped):
-  1. ``slim-envs demos --tasks all --per-task 150 --image-size 64 --out OUT/demos --workers 2``
-  2. ``slim-policy train --stage 1 --config tiny --data OUT/demos --out OUT/stage1 --steps S1``
-  3. ``slim-policy train --stage 2 --config tiny --data OUT/demos --out OUT/stage2 --init OUT/stage1 --steps S2``
-and then prints the evaluation command for the Stage-2 policy.
+  1. ``slim-envs demos --tasks all --per-task 150 --out DEMOS --workers 2`` (the protocol's 224-px JPEG
+     demos; DEMOS defaults to OUT/demos, and an already generated directory is reused as it is)
+  2. ``slim-policy train --stage 1 --config tiny --data DEMOS --out OUT/stage1 --steps S1``
+  3. ``slim-policy train --stage 2 --config tiny --data DEMOS --out OUT/stage2 --init OUT/stage1 --steps S2``
+and then prints the evaluation command for the Stage-2 policy. Training resizes the 224-px views to the
+preset's 64 px exactly as the policy adapter does at evaluation (slim_policy.vision.preprocess).
 
 Default step counts fit about 3 hours on the shared 2-core development CPU. Measured there with
 benchmarks/bench_train.py (tiny preset, MiniLM language encoder, 64 px, global batch 32, bf16, 1 torch
@@ -37,7 +39,8 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--out", required=True, help="root directory: OUT/demos, OUT/stage1, OUT/stage2")
     p.add_argument("--per-task", type=int, default=150, help="demos per task (default 150, the protocol's)")
-    p.add_argument("--image-size", type=int, default=64, help="demo render size (the tiny preset's input)")
+    p.add_argument("--demos", default=None, help="demo directory (default OUT/demos); generated or resumed there")
+    p.add_argument("--image-size", type=int, default=224, help="demo render size (default 224, the protocol's)")
     p.add_argument("--demo-workers", type=int, default=2)
     p.add_argument("--stage1-steps", type=int, default=STAGE1_STEPS)
     p.add_argument("--stage2-steps", type=int, default=STAGE2_STEPS)
@@ -50,7 +53,7 @@ def main(argv: list[str] | None = None) -> int:
     from slim_envs.cli import main as envs_main
 
     out = Path(args.out)
-    demos = out / "demos"
+    demos = Path(args.demos) if args.demos else out / "demos"
     code = envs_main(["demos", "--tasks", "all", "--per-task", str(args.per_task), "--image-size",
                       str(args.image_size), "--out", str(demos), "--workers", str(args.demo_workers)])
     if code:
