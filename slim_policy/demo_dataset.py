@@ -9,7 +9,8 @@ One sample per stored step t of every demo (t = 0 .. T-1):
                                      last action
     action_mask                      bool (H,)      True where the action is real, False where padded
     future_workspace_rgb, future_wrist_rgb
-                                     the views at t+H, clamped to the last stored frame T-1
+                                     the views at t+H, clamped to the last stored frame T-1 (left out
+                                     with future_views=False)
     future_clamped                   bool           t+H > T-1 (the future views are the last frame)
     instruction, task                str
     file, demo, t                    int            where the sample came from (file index in ``files``)
@@ -61,7 +62,7 @@ class DemoWindowDataset(Dataset):
     """(observation, action chunk, future views) windows over every step of every demo in ``paths``."""
 
     def __init__(self, paths: str | Path | Sequence[str | Path], horizon: int, *, image_dtype: str = "uint8",
-                 channels_first: bool = True, views: Sequence[str] = VIEWS):
+                 channels_first: bool = True, views: Sequence[str] = VIEWS, future_views: bool = True):
         if horizon < 1:
             raise ValueError(f"horizon must be >= 1, got {horizon}")
         if image_dtype not in IMAGE_DTYPES:
@@ -70,6 +71,7 @@ class DemoWindowDataset(Dataset):
         self.image_dtype = image_dtype
         self.channels_first = channels_first
         self.views = tuple(views)
+        self.future_views = bool(future_views)   # False: no future_<view> keys (Stage 2 never reads them)
         self.files = _resolve(paths)
         self.demos: list[tuple[int, str, int, str, str]] = []   # (file index, demo, T, instruction, task)
         for k, path in enumerate(self.files):
@@ -138,7 +140,8 @@ class DemoWindowDataset(Dataset):
         for view in self.views:
             frames = FrameReader.of(group, view)   # decodes JPEG-stored views (slim_envs.demos.frames)
             sample[view] = self._image(frames[t])
-            sample[f"future_{view}"] = self._image(frames[future])
+            if self.future_views:
+                sample[f"future_{view}"] = self._image(frames[future])
         return sample
 
     def close(self) -> None:

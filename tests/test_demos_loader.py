@@ -89,3 +89,11 @@ def test_dataloader_with_two_workers_after_the_parent_read(ref, stored):
             _assert_sample({key: v[k] for key, v in batch.items() if key not in ("instruction", "task")}, stored[d], t)
         seen += len(batch["t"])
     assert seen == len(ds)
+
+
+def test_windows_without_future_views_leave_them_out_and_keep_the_rest(ref, stored):
+    full, lean = DemoWindowDataset(ref, horizon=H), DemoWindowDataset(ref, horizon=H, future_views=False)
+    a, b = full[9], lean[9]
+    assert not any(k.startswith("future_") and k != "future_clamped" for k in b)
+    for key in ("workspace_rgb", "wrist_rgb", "actions", "action_mask", "proprio"):
+        assert torch.equal(a[key], b[key]), key

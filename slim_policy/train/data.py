@@ -29,7 +29,7 @@ from slim_policy.vision import preprocess
 @dataclass
 class Collated:
     images: torch.Tensor            # (B, V, S, S, 3) uint8
-    future_images: torch.Tensor     # (B, V, S, S, 3) uint8
+    future_images: torch.Tensor | None   # (B, V, S, S, 3) uint8; None when the dataset has no future views
     proprio: torch.Tensor           # (B, P) normalised
     actions: torch.Tensor           # (B, H, A) normalised
     action_mask: torch.Tensor       # (B, H) bool
@@ -52,7 +52,7 @@ class Collate:
             return torch.stack([torch.stack([s[prefix + v] for v in VIEWS]) for s in samples])   # (B, V, S, S, 3)
 
         return Collated(
-            images=views(""), future_images=views("future_"),
+            images=views(""), future_images=views("future_") if "future_" + VIEWS[0] in samples[0] else None,
             proprio=torch.from_numpy(np.ascontiguousarray(proprio, np.float32)),
             actions=torch.from_numpy(np.ascontiguousarray(actions, np.float32)),
             action_mask=torch.stack([s["action_mask"] for s in samples]),
@@ -83,11 +83,13 @@ def to_batch(c: Collated, language: LanguageCache, image_size: int, device: torc
     )
 
 
-def build_dataset(data: str, cfg: SlimConfig) -> DemoWindowDataset:
-    """Every demo file in ``data`` (a directory, or one file), windows of the config's horizon H."""
+def build_dataset(data: str, cfg: SlimConfig, stage: int = 1) -> DemoWindowDataset:
+    """Every demo file in ``data`` (a directory, or one file), windows of the config's horizon H. Only
+    Stage 1 (the forward-dynamics target) reads the future views; Stage 2 skips decoding them."""
     if cfg.vision.num_views != len(VIEWS):
         raise ValueError(f"the demos have {len(VIEWS)} views; the config expects {cfg.vision.num_views}")
-    return DemoWindowDataset(data, cfg.horizon, image_dtype="uint8", channels_first=False, views=VIEWS)
+    return DemoWindowDataset(data, cfg.horizon, image_dtype="uint8", channels_first=False, views=VIEWS,
+                             future_views=stage == 1)
 
 
 def norm_stats_of(dataset: DemoWindowDataset) -> NormStats:
