@@ -5,8 +5,8 @@
 
 Without --dir it first generates --demos carrot_in_bowl demos at --image-size into a temporary
 directory (timed too: demos/hour on one worker and bytes per demo). Each loader configuration reads
---batches shuffled batches after one warm-up batch; a sample is both views now and at t+H (4 gzip'd
-frames), proprio and the action chunk. The figure includes worker start-up only in the warm-up.
+--batches shuffled batches after one warm-up batch; a sample is both views now and at t+H (4 frames,
+decoded from JPEG by default), proprio and the action chunk. The figure includes worker start-up only in the warm-up.
 """
 from __future__ import annotations
 

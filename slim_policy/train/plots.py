@@ -53,7 +53,7 @@ def write_plots(run: Path, metrics: list[dict]) -> list[Path]:
     ax_lr.set_ylabel("learning rate")
     ax_lr.set_xlabel("optimiser step")
     ax_lr.legend(fontsize=7, ncol=3)
-    fig.subplots_adjust(left=0.1, right=0.97, top=0.95, bottom=0.08, hspace=0.08)   # tight_layout: 2x slower
+    fig.subplots_adjust(left=0.13, right=0.97, top=0.95, bottom=0.08, hspace=0.08)   # tight_layout: 2x slower; log ticks need 0.13
     fig.savefig(run / LOSS_PNG, dpi=110)
     plt.close(fig)
     written.append(run / LOSS_PNG)

@@ -14,11 +14,12 @@ preset's 64 px exactly as the policy adapter does at evaluation (slim_policy.vis
 Default step counts fit about 3 hours on the shared 2-core development CPU. Measured there with
 benchmarks/bench_train.py (tiny preset, MiniLM language encoder, 64 px, global batch 32, bf16, 1 torch
 thread, 0 loader workers, demos of all five tasks, load average 4.6): Stage 1 0.78 steps/s, Stage 2
-1.81 steps/s (0.65 / 1.7 at load ~6). Demo generation measured 10 demos (avg 203 steps) in 25 s with 2
-workers, so 750 demos take ~20-30 min and give ~150k windows (~4,750 batches of 32 per epoch). Hence
-Stage 1 2,000 steps (~45 min, ~0.4 epoch) and Stage 2 12,000 steps (~1 h 50 min, ~2.5 epochs): ~3 h in
-all (~3 h 15 min at the heavier load). Scale them with --stage1-steps / --stage2-steps for another
-machine; a GPU runs the same with --device cuda (and a larger --batch-size).
+1.81 steps/s (0.65 / 1.7 at load ~6). Hence Stage 1 2,000 steps (~45 min, ~0.4 epoch of the ~149k
+windows) and Stage 2 12,000 steps (~1 h 50 min, ~2.6 epochs). The 750 demos themselves took 17 min with
+2 workers (4.5 GB at 224 px, JPEG). The run reported in the issue-7 note used --stage1-steps 1200
+--stage2-steps 7500 from the 224-px demos, with another training job on the second core: Stage 1 0.68
+steps/s, Stage 2 1.2-1.8 steps/s. Scale them with --stage1-steps / --stage2-steps for another machine; a
+GPU runs the same with --device cuda (and a larger --batch-size).
 """
 from __future__ import annotations
 
