@@ -11,6 +11,7 @@ actions do not depend on which episodes ran before it.
 """
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
 from typing import Any, Mapping
 from urllib.parse import parse_qsl
@@ -20,7 +21,7 @@ import torch
 
 from slim_envs.policies.base import Policy
 from slim_envs.spec import ACTION_DIM, IMAGE_SIZE, PROPRIO_DIM
-from slim_policy.checkpoint import load_checkpoint
+from slim_policy.checkpoint import WEIGHTS, load_checkpoint
 from slim_policy.language import LanguageCache, build_encoder
 from slim_policy.model import SlimModel
 from slim_policy.normalize import NormStats
@@ -82,6 +83,7 @@ class SlimPolicy(Policy):
     def metadata(self) -> dict[str, Any]:
         meta = super().metadata()
         meta.update({"name": "slim", "preset": self.model.cfg.name, "checkpoint": self.source,
+                     "weights_sha256": _weights_sha256(self.source),
                      "parameters": sum(p.numel() for p in self.model.parameters()),
                      "horizon": self.model.cfg.horizon, "flow_steps": self.model.cfg.num_flow_steps,
                      "language_encoder": self.model.cfg.language.encoder, "device": self.device,
@@ -122,6 +124,18 @@ def parse_spec(spec: str) -> tuple[str, dict[str, Any]]:
             raise ValueError(f"unknown slim: option {key!r}; valid: {', '.join(SPEC_KEYS)}")
         options[key] = int(value) if key == "seed" else value
     return path, options
+
+
+def _weights_sha256(directory: str) -> str | None:
+    """sha256 of the checkpoint's model.safetensors (what a results file can be traced back to)."""
+    path = Path(directory) / WEIGHTS
+    if not path.is_file():
+        return None
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
 
 
 def policy_from_spec(spec: str) -> Policy:

@@ -1,6 +1,8 @@
 """Checkpoints and the SlimPolicy adapter behind the benchmark's policy interface."""
+import hashlib
 import json
 from importlib.metadata import entry_points
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -71,6 +73,8 @@ def test_policy_contract(ckpt):
     meta = policy.metadata()
     json.dumps(meta)
     assert meta["name"] == "slim" and meta["preset"] == "tiny" and meta["uses_privileged"] is False
+    weights = Path(meta["checkpoint"]) / "model.safetensors"
+    assert meta["weights_sha256"] == hashlib.sha256(weights.read_bytes()).hexdigest()
 
 
 def test_episodes_are_reproducible(ckpt):

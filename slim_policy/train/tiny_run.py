@@ -17,8 +17,9 @@ thread, 0 loader workers, demos of all five tasks, load average 4.6): Stage 1 0.
 1.81 steps/s (0.65 / 1.7 at load ~6). Hence Stage 1 2,000 steps (~45 min, ~0.4 epoch of the ~149k
 windows) and Stage 2 12,000 steps (~1 h 50 min, ~2.6 epochs). The 750 demos themselves took 17 min with
 2 workers (4.5 GB at 224 px, JPEG). The run reported in the issue-7 note used --stage1-steps 1200
---stage2-steps 7500 from the 224-px demos, with another training job on the second core: Stage 1 0.68
-steps/s, Stage 2 1.2-1.8 steps/s. Scale them with --stage1-steps / --stage2-steps for another machine; a
+--stage2-steps 7500 from the 224-px demos: Stage 1 0.68 steps/s (1 thread, another training job on the
+second core), Stage 2 1.23 steps/s with 1 thread and 1.8 with 2 on an otherwise idle machine (decoding
+and resizing the 224-px views costs ~0.25 s per batch of 32, so the 64-px figures above are not reached). Scale them with --stage1-steps / --stage2-steps for another machine; a
 GPU runs the same with --device cuda (and a larger --batch-size).
 """
 from __future__ import annotations
@@ -48,7 +49,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--batch-size", type=int, default=None, help="global batch (default: the tiny preset's 32)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=0, help="DataLoader workers (0 is fastest on 2 cores)")
-    p.add_argument("--threads", type=int, default=1, help="torch threads (1: a second one slows a shared 2-core CPU)")
+    p.add_argument("--threads", type=int, default=2,
+                   help="torch threads (default 2; use 1 when another job shares a 2-core CPU)")
     p.add_argument("--device", default=None)
     args = p.parse_args(argv)
     from slim_envs.cli import main as envs_main
