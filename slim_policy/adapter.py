@@ -29,7 +29,11 @@ from slim_policy.sampling import predict_chunk
 
 VIEWS = ("workspace_rgb", "wrist_rgb")   # the order the model was trained on
 DTYPES = {"fp32": torch.float32, "bf16": torch.bfloat16}
-SPEC_KEYS = ("device", "dtype", "seed", "language_path", "lang_cache")
+SPEC_KEYS = ("device", "dtype", "seed", "language_path", "lang_cache", "threads")
+# CPU inference threads. One call of the tiny preset is a few small matmuls: on the 2-core dev machine it
+# took 16.8 ms with 1 torch thread and 163 ms with 2 (OpenMP hand-off costs more than the work), and
+# ~1.1 s with two evaluation workers of 2 threads each. Each evaluation worker is its own process.
+DEFAULT_CPU_THREADS = 1
 
 
 def default_device() -> str:
@@ -71,8 +75,13 @@ class SlimPolicy(Policy):
 
     @classmethod
     def load(cls, spec: str | Path, device: str | None = None, dtype: str = "fp32", seed: int = 0,
-             language_path: str | None = None, lang_cache: str | None = None) -> "SlimPolicy":
+             language_path: str | None = None, lang_cache: str | None = None,
+             threads: int = DEFAULT_CPU_THREADS) -> "SlimPolicy":
         device = check_device(device or default_device())
+        if threads < 1:
+            raise ValueError(f"threads must be >= 1, got {threads}")
+        if device == "cpu":
+            torch.set_num_threads(threads)   # per process: this policy's evaluation worker
         if dtype not in DTYPES:
             raise ValueError(f"unknown dtype {dtype!r}; valid: {', '.join(DTYPES)}")
         model, stats, directory = load_checkpoint(spec, device=device, dtype=DTYPES[dtype])
@@ -122,7 +131,7 @@ def parse_spec(spec: str) -> tuple[str, dict[str, Any]]:
     for key, value in parse_qsl(query, keep_blank_values=True, strict_parsing=bool(query)):
         if key not in SPEC_KEYS:
             raise ValueError(f"unknown slim: option {key!r}; valid: {', '.join(SPEC_KEYS)}")
-        options[key] = int(value) if key == "seed" else value
+        options[key] = int(value) if key in ("seed", "threads") else value
     return path, options
 
 

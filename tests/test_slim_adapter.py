@@ -110,6 +110,18 @@ def test_spec_options():
                                                                             "seed": 4})
     with pytest.raises(ValueError, match="unknown slim: option 'gpu'"):
         parse_spec("runs/a?gpu=1")
+    assert parse_spec("runs/a?threads=2") == ("runs/a", {"threads": 2})
+
+
+def test_cpu_policy_sets_its_thread_count(ckpt):
+    _, path, _ = ckpt
+    with torch_threads(3):
+        SlimPolicy.load(path)
+        assert torch.get_num_threads() == 1   # the default: one thread per evaluation worker
+        SlimPolicy.load(path, threads=2)
+        assert torch.get_num_threads() == 2
+        with pytest.raises(ValueError, match="threads must be >= 1"):
+            SlimPolicy.load(path, threads=0)
 
 
 def test_bf16_policy(ckpt):
