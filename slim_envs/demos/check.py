@@ -15,7 +15,7 @@ import h5py
 import numpy as np
 
 from slim_envs.demos import layout
-from slim_envs.demos.frames import CODECS, codec_of
+from slim_envs.demos.frames import CODECS, FrameReader, codec_of
 from slim_envs.spec import ACTION_DIM, PROPRIO_DIM
 
 
@@ -140,7 +140,6 @@ def _check_demo(group: h5py.Group, env_args: dict) -> tuple[list[str], int]:
 
 def _decode_back(group: h5py.Group, image_size: int) -> list[str]:
     """Decode every JPEG frame: a damaged frame, or one of the wrong size, is named with its step."""
-    from slim_envs.demos.frames import FrameReader
     expected = (image_size, image_size, 3)
     for view in layout.VIEWS:
         reader = FrameReader.of(group, view)

@@ -36,9 +36,14 @@ def check_codec(codec: str) -> str:
     return codec
 
 
-def codec_of(group: h5py.Group) -> str:
-    codec = group.attrs.get("image_codec", "gzip")
+def codec_from_attrs(attrs) -> str:
+    """The ``image_codec`` of a demo's attributes; demos written before the attribute existed are gzip."""
+    codec = attrs.get("image_codec", "gzip")
     return codec.decode() if isinstance(codec, bytes) else str(codec)
+
+
+def codec_of(group: h5py.Group) -> str:
+    return codec_from_attrs(group.attrs)
 
 
 def encode_jpeg(frame: np.ndarray) -> np.ndarray:

@@ -22,7 +22,7 @@ STAGED_GROUP = "demo"
 
 
 def write_demo(group: h5py.Group, demo: DemoArrays) -> None:
-    codec = str(demo.attrs.get("image_codec", "gzip"))
+    codec = frames.codec_from_attrs(demo.attrs)
     for path, array in demo.datasets.items():
         array = np.ascontiguousarray(array)
         if path.startswith("obs/") and path[4:] in layout.VIEWS:

@@ -27,7 +27,7 @@ from slim_envs.parallel import execute
 from slim_envs.demos.h5write import build_task_file, demo_file_image, staged_source
 from slim_envs.demos.record import DemoArrays
 from slim_envs.demos.staging import StemStore
-from slim_envs.demos.frames import check_codec, codec_of
+from slim_envs.demos.frames import check_codec, codec_from_attrs, codec_of
 from slim_envs.demos.state_map import StateMap
 from slim_envs.demos.views import OverlapCounter, body_names, render_views, seeded_base_state, set_state
 from slim_envs.evaluation.runner import check_run_identity
@@ -102,7 +102,7 @@ def run(job: RerenderJob) -> tuple[dict, bytes]:
         mapped.append(new)
     datasets = {**{f"obs/{v}": np.stack(frames[v]) for v in layout.VIEWS}, **copied, "states": np.stack(mapped)}
     attrs.update(condition=condition, image_size=size, render_mode=_WORKER["render_mode"],
-                 image_codec=_WORKER["image_codec"] or str(attrs.get("image_codec", "gzip")),
+                 image_codec=_WORKER["image_codec"] or codec_from_attrs(attrs),
                  perturbation_seed=np.uint64(protocol.perturbation_seed(task, candidate, condition, demo=True)),
                  rerendered_from=f"{Path(job.source).name}/{job.demo}", interpenetration_steps=int(overlapping))
     record = {"task": task, "condition": condition, "candidate": job.out_index, "score": float(attrs["score"]),
@@ -148,8 +148,8 @@ def _rerender_file(path: Path, demos: list[str], env_args: dict, store: StemStor
     bar = tqdm(total=len(demos), initial=len(done), unit="demo", desc=f"rerender {store.stem}",
                disable=not show_progress, dynamic_ncols=True, file=sys.stderr)
     try:
-        for record, image in execute(init, (condition, settings.image_size, settings.render_mode, settings.image_codec), run, jobs,
-                                     workers=workers, backend=backend):
+        init_args = (condition, settings.image_size, settings.render_mode, settings.image_codec)
+        for record, image in execute(init, init_args, run, jobs, workers=workers, backend=backend):
             store.commit(record, image)
             done[int(record["candidate"])] = record
             bar.update(1)
