@@ -40,6 +40,21 @@ def test_a_real_run_is_stored_per_episode_and_marked(run_dir, db, capsys):
     assert any("partial grid" in d for d in entry.deviations)
 
 
+def test_model_size_comes_from_the_policy_metadata_unless_given(run_dir, db, tmp_path):
+    results = sup.load(run_dir)
+    assert "parameters" not in results["policy"]          # the expert reports none: the column stays empty
+    results["policy"]["parameters"] = 1_870_311
+    variant = sup.write_variant(run_dir, tmp_path / "with_parameters", results)
+    assert _submit(run_dir, db, "--allow-partial") == 0
+    assert _submit(variant, db, "--allow-partial", "--name", "reported") == 0
+    results["policy"]["parameters"] = 1_870_312            # new content, so not refused as a duplicate
+    override = sup.write_variant(run_dir, tmp_path / "overridden", results)
+    assert _submit(override, db, "--allow-partial", "--name", "given", "--model-size-m", "2.5") == 0
+    sizes = {e.name: e.model_size_m for e in sup.entries(db)}
+    assert sizes["reported"] == 1.87 and sizes["given"] == 2.5
+    assert [v for k, v in sizes.items() if k not in ("reported", "given")] == [None]
+
+
 def test_an_exact_duplicate_is_rejected(run_dir, db, capsys):
     assert _submit(run_dir, db, "--allow-partial") == 0
     assert _submit(run_dir, db, "--allow-partial", "--name", "again") == 2

@@ -53,8 +53,19 @@ def _now() -> str:
     return dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")
 
 
+def model_size_of(policy: dict) -> float | None:
+    """Millions of parameters the policy reports in its metadata (``parameters``, an int), to 3 decimals;
+    None when it reports none. ``submit --model-size-m`` overrides it."""
+    n = policy.get("parameters")
+    if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+        return None
+    return round(n / 1e6, 3)
+
+
 def _submission_row(sub: Submission, name, notes, model_size_m, latency_ms) -> dict:
     proto, policy = sub.results["protocol"], sub.results["policy"]
+    if model_size_m is None:
+        model_size_m = model_size_of(policy)
     return dict(
         name=name, notes=notes or "", policy_spec=str(policy.get("spec", "")),
         policy_json=json.dumps(policy, sort_keys=True), uses_privileged=sub.uses_privileged,

@@ -16,11 +16,15 @@ benchmarks/bench_train.py (tiny preset, MiniLM language encoder, 64 px, global b
 thread, 0 loader workers, demos of all five tasks, load average 4.6): Stage 1 0.78 steps/s, Stage 2
 1.81 steps/s (0.65 / 1.7 at load ~6). Hence Stage 1 2,000 steps (~45 min, ~0.4 epoch of the ~149k
 windows) and Stage 2 12,000 steps (~1 h 50 min, ~2.6 epochs). The 750 demos themselves took 17 min with
-2 workers (4.5 GB at 224 px, JPEG). The run reported in the issue-7 note used --stage1-steps 1200
---stage2-steps 7500 from the 224-px demos: Stage 1 0.68 steps/s (1 thread, another training job on the
-second core), Stage 2 1.23 steps/s with 1 thread and 1.8 with 2 on an otherwise idle machine (decoding
-and resizing the 224-px views costs ~0.25 s per batch of 32, so the 64-px figures above are not reached). Scale them with --stage1-steps / --stage2-steps for another machine; a
-GPU runs the same with --device cuda (and a larger --batch-size).
+2 workers (4.5 GB at 224 px, JPEG).
+
+On the 224-px JPEG demos each batch of 32 costs ~0.08 s to decode and ~0.025 s to resize, besides the
+step itself (2 torch threads, medians of 10 steps: 0.36 s with bf16 autocast, 0.28-0.34 s in fp32).
+Hence the default of 1 loader worker, and ``--precision fp32`` where bf16 is slower than fp32, as it
+is here. The committed SLIM-tiny reference: Stage 1 with --stage1-steps 1200 (bf16, 0.68 steps/s,
+29 min), then ``slim-policy train --stage 2 ... --steps 14000 --set train.precision=fp32 --threads 2
+--workers 1`` (1.7-2.3 steps/s, ~2 h). Scale the step counts with --stage1-steps / --stage2-steps for
+another machine; a GPU runs the same with --device cuda (and a larger --batch-size).
 """
 from __future__ import annotations
 
@@ -31,6 +35,7 @@ from pathlib import Path
 
 import torch
 
+from slim_policy.train.config import PRECISIONS
 from slim_policy.train.loop import train
 from slim_policy.train.options import TrainOptions
 
@@ -48,7 +53,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--stage2-steps", type=int, default=STAGE2_STEPS)
     p.add_argument("--batch-size", type=int, default=None, help="global batch (default: the tiny preset's 32)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--workers", type=int, default=0, help="DataLoader workers (0 is fastest on 2 cores)")
+    p.add_argument("--workers", type=int, default=1,
+                   help="DataLoader workers (default 1: decodes the next JPEG batch while the step computes)")
+    p.add_argument("--precision", choices=PRECISIONS, default=None,
+                   help="autocast precision of both stages (default: the tiny preset's bf16; fp32 was faster "
+                        "on the 2-core development CPU)")
     p.add_argument("--threads", type=int, default=2,
                    help="torch threads (default 2; use 1 when another job shares a 2-core CPU)")
     p.add_argument("--device", default=None)
@@ -62,8 +71,9 @@ def main(argv: list[str] | None = None) -> int:
     if code:
         return code
     torch.set_num_threads(args.threads)
+    overrides = (f"train.precision={args.precision}",) if args.precision else ()
     common = dict(config="tiny", data=str(demos), batch_size=args.batch_size, seed=args.seed,
-                  workers=args.workers, device=args.device)
+                  workers=args.workers, device=args.device, overrides=overrides)
     for stage, steps, init in ((1, args.stage1_steps, None), (2, args.stage2_steps, str(out / "stage1"))):
         summary = train(TrainOptions(stage=stage, out=str(out / f"stage{stage}"), steps=steps, init=init, **common))
         print(json.dumps(summary), flush=True)
