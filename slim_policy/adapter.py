@@ -30,6 +30,7 @@ from slim_policy.sampling import predict_chunk
 VIEWS = ("workspace_rgb", "wrist_rgb")   # the order the model was trained on
 DTYPES = {"fp32": torch.float32, "bf16": torch.bfloat16}
 SPEC_KEYS = ("device", "dtype", "seed", "language_path", "lang_cache", "threads")
+INT_SPEC_KEYS = ("seed", "threads")
 # CPU inference threads. One call of the tiny preset is a few small matmuls: on the 2-core dev machine it
 # took 16.8 ms with 1 torch thread and 163 ms with 2 (OpenMP hand-off costs more than the work), and
 # ~1.1 s with two evaluation workers of 2 threads each. Each evaluation worker is its own process.
@@ -131,7 +132,12 @@ def parse_spec(spec: str) -> tuple[str, dict[str, Any]]:
     for key, value in parse_qsl(query, keep_blank_values=True, strict_parsing=bool(query)):
         if key not in SPEC_KEYS:
             raise ValueError(f"unknown slim: option {key!r}; valid: {', '.join(SPEC_KEYS)}")
-        options[key] = int(value) if key in ("seed", "threads") else value
+        if key in INT_SPEC_KEYS:
+            try:
+                value = int(value)
+            except ValueError:
+                raise ValueError(f"slim: option {key} must be an integer, got {value!r}") from None
+        options[key] = value
     return path, options
 
 

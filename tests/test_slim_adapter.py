@@ -111,6 +111,8 @@ def test_spec_options():
     with pytest.raises(ValueError, match="unknown slim: option 'gpu'"):
         parse_spec("runs/a?gpu=1")
     assert parse_spec("runs/a?threads=2") == ("runs/a", {"threads": 2})
+    with pytest.raises(ValueError, match="slim: option threads must be an integer, got 'two'"):
+        parse_spec("runs/a?threads=two")
 
 
 def test_cpu_policy_sets_its_thread_count(ckpt):

@@ -116,7 +116,9 @@ def add_leaderboard_parser(subparsers) -> None:
     s.add_argument("results", help="OUT/results.json of `slim-envs eval` (or the OUT directory)")
     s.add_argument("--name", help="entry name (default: the policy's name)")
     s.add_argument("--notes", default="", help="free text shown with the entry")
-    s.add_argument("--model-size-m", type=_non_negative, help="model size, millions of parameters (default: the policy metadata's \"parameters\", when it reports them)")
+    s.add_argument("--model-size-m", type=_non_negative,
+                   help="model size, millions of parameters (default: the policy metadata's \"parameters\", "
+                        "when it reports them)")
     s.add_argument("--latency-ms", type=_non_negative, help="policy latency per call, milliseconds")
     s.add_argument("--if-new", action="store_true",
                    help="an identical entry already on the board is not an error (for scripted re-runs)")
