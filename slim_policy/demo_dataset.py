@@ -15,6 +15,12 @@ One sample per stored step t of every demo (t = 0 .. T-1):
     instruction, task                str
     file, demo, t                    int            where the sample came from (file index in ``files``)
 
+``frame_size=S`` (the trainer's ``--frame-cache``) decodes each demo's views once, resizes them to S x S with
+the model's own resize (slim_policy.vision.resize_frames) and keeps them in RAM, so later epochs skip the
+JPEG decode and the resize. The 750 benchmark demos at the tiny preset's 64 px take ~3.7 GB. Each process
+keeps its own cache (a DataLoader worker builds one too, and loses it when the loader is rebuilt at the next
+epoch), so it pays off with ``workers=0``.
+
 Files are opened lazily, once per process: h5py handles do not survive fork, so the parent never keeps
 one open (``__init__`` only reads the index and closes) and a DataLoader worker opens its own on first
 use (a handle opened before a fork is never used after it: handles are keyed by process id).
@@ -33,6 +39,7 @@ import torch
 from torch.utils.data import Dataset
 
 from slim_envs.demos.frames import FrameReader
+from slim_policy.vision import resize_frames
 
 VIEWS = ("workspace_rgb", "wrist_rgb")
 IMAGE_DTYPES = ("uint8", "float32")
@@ -62,9 +69,13 @@ class DemoWindowDataset(Dataset):
     """(observation, action chunk, future views) windows over every step of every demo in ``paths``."""
 
     def __init__(self, paths: str | Path | Sequence[str | Path], horizon: int, *, image_dtype: str = "uint8",
-                 channels_first: bool = True, views: Sequence[str] = VIEWS, future_views: bool = True):
+                 channels_first: bool = True, views: Sequence[str] = VIEWS, future_views: bool = True,
+                 frame_size: int | None = None):
         if horizon < 1:
             raise ValueError(f"horizon must be >= 1, got {horizon}")
+        if frame_size is not None and frame_size < 1:
+            raise ValueError(f"frame_size must be >= 1, got {frame_size}")
+        self.frame_size = frame_size
         if image_dtype not in IMAGE_DTYPES:
             raise ValueError(f"image_dtype must be one of {IMAGE_DTYPES}, got {image_dtype!r}")
         self.horizon = int(horizon)
@@ -85,6 +96,7 @@ class DemoWindowDataset(Dataset):
         self._pid: int | None = None
         self._handles: dict[int, h5py.File] = {}
         self._small: dict[int, tuple[np.ndarray, np.ndarray]] = {}   # demo -> (actions, proprio), per process
+        self._frames: dict[tuple[int, str], np.ndarray] = {}   # (demo, view) -> resized frames (frame_size)
 
     def __len__(self) -> int:
         return self._starts[-1]
@@ -98,12 +110,12 @@ class DemoWindowDataset(Dataset):
 
     def __getstate__(self):   # spawn-started workers get the index, never a handle
         state = self.__dict__.copy()
-        state.update(_pid=None, _handles={}, _small={})
+        state.update(_pid=None, _handles={}, _small={}, _frames={})
         return state
 
     def _group(self, d: int) -> h5py.Group:
         if self._pid != os.getpid():   # a forked worker: the parent's handles (if any) are not ours
-            self._pid, self._handles, self._small = os.getpid(), {}, {}
+            self._pid, self._handles, self._small, self._frames = os.getpid(), {}, {}, {}
         k, name = self.demos[d][0], self.demos[d][1]
         if k not in self._handles:
             self._handles[k] = h5py.File(self.files[k], "r")
@@ -138,13 +150,20 @@ class DemoWindowDataset(Dataset):
             "file": self.demos[d][0], "demo": d, "t": t,
         }
         for view in self.views:
-            frames = FrameReader.of(group, view)   # decodes JPEG-stored views (slim_envs.demos.frames)
+            frames = self._cached(d, group, view) if self.frame_size else FrameReader.of(group, view)
             sample[view] = self._image(frames[t])
             if self.future_views:
                 sample[f"future_{view}"] = self._image(frames[future])
         return sample
 
+    def _cached(self, d: int, group: h5py.Group, view: str) -> np.ndarray:
+        """(T, S, S, 3) uint8: every frame of the view, decoded (JPEG or gzip) and resized once."""
+        key = (d, view)
+        if key not in self._frames:
+            self._frames[key] = resize_frames(FrameReader.of(group, view).read_all(), self.frame_size)
+        return self._frames[key]
+
     def close(self) -> None:
         for f in self._handles.values():
             f.close()
-        self._handles, self._small = {}, {}
+        self._handles, self._small, self._frames = {}, {}, {}

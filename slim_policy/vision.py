@@ -9,6 +9,7 @@ official code reaches the same size through a scale factor with a 0.1 offset, a 
 """
 from __future__ import annotations
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -22,6 +23,22 @@ UINT8_MAX = 255.0
 INIT_STD = 0.02
 
 
+def resize_float(x: torch.Tensor, image_size: int) -> torch.Tensor:
+    """float (N, 3, H, W) in [0, 1] -> (N, 3, S, S): the one resize every path uses (training, inference and
+    the training frame cache), so they agree."""
+    return F.interpolate(x, size=(image_size, image_size), mode="bilinear", antialias=True, align_corners=False)
+
+
+def resize_frames(frames: np.ndarray, image_size: int) -> np.ndarray:
+    """uint8 (T, H, W, 3) frames -> uint8 (T, S, S, 3) with ``resize_float``, rounded to the nearest grey
+    level (so within half a level of what ``preprocess`` computes from the full-size frames)."""
+    x = torch.from_numpy(np.ascontiguousarray(frames)).permute(0, 3, 1, 2).float() / UINT8_MAX   # (T, 3, H, W)
+    if x.shape[-2:] != (image_size, image_size):
+        x = resize_float(x, image_size)
+    out = (x * UINT8_MAX).round_().clamp_(0, UINT8_MAX).to(torch.uint8)                 # (T, 3, S, S)
+    return np.ascontiguousarray(out.permute(0, 2, 3, 1).numpy())
+
+
 def preprocess(images: torch.Tensor, image_size: int) -> torch.Tensor:
     """uint8 (B, V, H, W, 3) views -> ImageNet-normalised float (B, V, 3, S, S), resized when H, W != S."""
     if images.dim() != 5 or images.shape[-1] != 3:
@@ -29,8 +46,7 @@ def preprocess(images: torch.Tensor, image_size: int) -> torch.Tensor:
     b, v, h, w, _ = images.shape
     x = images.permute(0, 1, 4, 2, 3).reshape(b * v, 3, h, w).float() / UINT8_MAX       # (BV, 3, H, W)
     if (h, w) != (image_size, image_size):
-        x = F.interpolate(x, size=(image_size, image_size), mode="bilinear", antialias=True,
-                          align_corners=False)                                          # (BV, 3, S, S)
+        x = resize_float(x, image_size)                                                 # (BV, 3, S, S)
     mean = x.new_tensor(IMAGENET_MEAN).view(1, 3, 1, 1)
     std = x.new_tensor(IMAGENET_STD).view(1, 3, 1, 1)
     return ((x - mean) / std).view(b, v, 3, image_size, image_size)

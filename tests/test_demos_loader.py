@@ -97,3 +97,30 @@ def test_windows_without_future_views_leave_them_out_and_keep_the_rest(ref, stor
     assert not any(k.startswith("future_") and k != "future_clamped" for k in b)
     for key in ("workspace_rgb", "wrist_rgb", "actions", "action_mask", "proprio"):
         assert torch.equal(a[key], b[key]), key
+
+
+def test_frame_cache_gives_the_model_resize_once_per_demo(ref, stored):
+    """--frame-cache: views come back at the model's size, within half a grey level of what the model's own
+    resize (slim_policy.vision.preprocess) makes of the full-size frames, decoded once per demo and view."""
+    from slim_policy.vision import IMAGENET_MEAN, IMAGENET_STD, preprocess
+
+    size = 32
+    ds = DemoWindowDataset(ref, horizon=H, channels_first=False, frame_size=size)
+    plain = DemoWindowDataset(ref, horizon=H, channels_first=False)
+    for index in (0, 5, len(ds) - 1):
+        cached, full = ds[index], plain[index]
+        d, t = ds.locate(index)
+        assert cached["workspace_rgb"].shape == (size, size, 3) and cached["workspace_rgb"].dtype == torch.uint8
+        for view in ("workspace_rgb", "wrist_rgb", "future_wrist_rgb"):
+            want = preprocess(full[view][None, None], size)[0, 0]                  # (3, S, S) normalised
+            mean, std = torch.tensor(IMAGENET_MEAN).view(3, 1, 1), torch.tensor(IMAGENET_STD).view(3, 1, 1)
+            want = (want * std + mean) * 255.0                                       # back to grey levels
+            got = cached[view].permute(2, 0, 1).float()
+            assert (got - want).abs().max() <= 0.5 + 1e-3, (view, index)
+        assert np.array_equal(cached["actions"].numpy(), full["actions"].numpy())
+    assert len(ds._frames) == 2 * 2                      # two demos touched (first, last), two views each
+    first = ds._frames[(0, "wrist_rgb")]
+    ds[1]
+    assert ds._frames[(0, "wrist_rgb")] is first          # read from RAM, not decoded again
+    with pytest.raises(ValueError, match="frame_size"):
+        DemoWindowDataset(ref, horizon=H, frame_size=0)

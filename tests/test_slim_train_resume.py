@@ -70,3 +70,18 @@ def test_interrupted_and_resumed_run_matches_straight_run(tmp_path):
     eb = load_file(str(resolve_checkpoint(run) / "ema.safetensors"))
     assert all(torch.equal(ea[k], eb[k]) for k in ea)
     assert a[-1]["loss"] != a[0]["loss"]                         # it trained
+
+
+def test_frame_cache_run_trains_like_the_plain_one_and_records_itself(tmp_path):
+    """--frame-cache feeds the model frames within half a grey level of the plain path's, so the losses of
+    the first steps agree closely (not bit for bit: the cached frames are rounded); the run records it."""
+    import json
+
+    plain = train(sup.options(tmp_path / "plain", steps=3))
+    cached = train(sup.options(tmp_path / "cached", steps=3, frame_cache=True))
+    assert plain["step"] == cached["step"] == 3
+    a, b = read_metrics(tmp_path / "plain" / "metrics.jsonl"), read_metrics(tmp_path / "cached" / "metrics.jsonl")
+    for ma, mb in zip(a, b, strict=True):
+        assert mb["loss"] == pytest.approx(ma["loss"], rel=5e-3), ma["step"]     # measured: <= 1e-3
+    assert json.loads((tmp_path / "cached" / "run.json").read_text())["identity"]["frame_cache"] is True
+    assert "frame_cache" not in json.loads((tmp_path / "plain" / "run.json").read_text())["identity"]

@@ -91,6 +91,10 @@ def test_overrides_and_run_identity(tmp_path):
     check_or_write_run(tmp_path / "r", ident, {}, write=False)                       # same command: fine
     with pytest.raises(ValueError, match="differs in: batch_size, seed"):
         check_or_write_run(tmp_path / "r", {**ident, "seed": 1, "batch_size": 8}, {}, write=False)
+    assert "frame_cache" not in ident          # off: the identity of runs recorded before the option existed
+    cached = identity(dataclasses.replace(opts, frame_cache=True), model_cfg, train_cfg, 4, 10, 50)
+    with pytest.raises(ValueError, match="differs in: frame_cache"):   # its rounded frames change the run
+        check_or_write_run(tmp_path / "r", cached, {}, write=False)
     s2 = TrainOptions(stage=2, config="tiny", data=str(tmp_path), out=str(tmp_path / "s2"))
     assert identity(s2, model_cfg, train_cfg, 4, 10, 50)["ablation"] == "stage2_only"
     assert identity(dataclasses.replace(opts, ema=False), model_cfg, train_cfg, 4, 10, 50)["ablation"] == "no_ema"

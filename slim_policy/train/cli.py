@@ -28,6 +28,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--batch-size", type=int, default=None, help="GLOBAL batch size (default: the preset's)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=0, help="DataLoader worker processes (do not change results)")
+    p.add_argument("--frame-cache", action="store_true",
+                   help="decode and resize every view once and keep it in RAM at the model's image size (the "
+                        "750 benchmark demos: ~3.7 GB at 64 px); best with --workers 0 (each worker keeps its own)")
     p.add_argument("--no-ema", action="store_true", help="Stage 1 ablation: FDM target from the online encoder")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config field, e.g. vision.image_size=32 or train.stage1.warmup_steps=10 "
@@ -45,7 +48,7 @@ def options_from_args(args: argparse.Namespace) -> TrainOptions:
                         steps=args.steps, epochs=args.epochs, batch_size=args.batch_size, seed=args.seed,
                         workers=args.workers, ema=not args.no_ema, overrides=tuple(args.overrides),
                         device=args.device, keep=args.keep, lang_cache=args.lang_cache,
-                        language_path=args.language_path, plots=not args.no_plots)
+                        language_path=args.language_path, plots=not args.no_plots, frame_cache=args.frame_cache)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -83,13 +83,15 @@ def to_batch(c: Collated, language: LanguageCache, image_size: int, device: torc
     )
 
 
-def build_dataset(data: str, cfg: SlimConfig, stage: int = 1) -> DemoWindowDataset:
+def build_dataset(data: str, cfg: SlimConfig, stage: int = 1, frame_cache: bool = False) -> DemoWindowDataset:
     """Every demo file in ``data`` (a directory, or one file), windows of the config's horizon H. Only
-    Stage 1 (the forward-dynamics target) reads the future views; Stage 2 skips decoding them."""
+    Stage 1 (the forward-dynamics target) reads the future views; Stage 2 skips decoding them.
+    ``frame_cache``: keep every view decoded and resized to the model's image size in RAM (see
+    slim_policy.demo_dataset)."""
     if cfg.vision.num_views != len(VIEWS):
         raise ValueError(f"the demos have {len(VIEWS)} views; the config expects {cfg.vision.num_views}")
     return DemoWindowDataset(data, cfg.horizon, image_dtype="uint8", channels_first=False, views=VIEWS,
-                             future_views=stage == 1)
+                             future_views=stage == 1, frame_size=cfg.vision.image_size if frame_cache else None)
 
 
 def norm_stats_of(dataset: DemoWindowDataset) -> NormStats:

@@ -210,7 +210,7 @@ def _prepare(opts: TrainOptions, d: ddp.Dist) -> _Session:
     batch_size = opts.batch_size or train_cfg.batch_size
     if batch_size % d.world:
         raise ValueError(f"--batch-size {batch_size} does not split evenly over {d.world} processes")
-    dataset = build_dataset(opts.data, model_cfg, opts.stage)
+    dataset = build_dataset(opts.data, model_cfg, opts.stage, frame_cache=opts.frame_cache)
     per_epoch = GlobalBatchSampler.batches_per_epoch(len(dataset), batch_size)
     if per_epoch < 1:
         raise ValueError(f"{opts.data} has {len(dataset)} windows, fewer than one batch of {batch_size}")

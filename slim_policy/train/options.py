@@ -39,6 +39,7 @@ class TrainOptions:
     lang_cache: str | None = None     # on-disk language-embedding cache dir
     language_path: str | None = None  # local T5-small dir for the paper preset
     plots: bool = True                # write loss.png / diagnostics.png (at the end and every few minutes)
+    frame_cache: bool = False         # views decoded and resized once, kept in RAM (rounds to grey levels)
 
     def __post_init__(self) -> None:
         if self.stage not in (1, 2):
@@ -97,14 +98,19 @@ def resolve_configs(opts: TrainOptions) -> tuple[SlimConfig, TrainConfig]:
 def identity(opts: TrainOptions, model_cfg: SlimConfig, train_cfg: TrainConfig, batch_size: int,
              total_steps: int, windows: int) -> dict[str, Any]:
     """Everything that decides the trajectory; a re-run of the same command must reproduce it to resume.
-    Worker count, device, checkpoint retention and caches are left out: they do not change the result."""
-    return {"stage": opts.stage, "data": str(Path(opts.data).resolve()), "windows": windows,
+    Worker count, device, checkpoint retention and caches are left out: they do not change the result. The
+    frame cache does (its frames are rounded to whole grey levels after the resize), so it is recorded, and
+    only when on, which keeps runs recorded before it existed resumable."""
+    ident = {"stage": opts.stage, "data": str(Path(opts.data).resolve()), "windows": windows,
             "init": str(Path(opts.init).resolve()) if opts.init else None,
             "ablation": "stage2_only" if opts.stage == 2 and not opts.init else (
                 "no_ema" if opts.stage == 1 and not opts.ema else None),
             "ema": opts.stage == 1 and opts.ema, "seed": opts.seed, "batch_size": batch_size,
             "total_steps": total_steps, "model_config": config_to_dict(model_cfg),
             "train_config": train_config_to_dict(train_cfg)}
+    if opts.frame_cache:
+        ident["frame_cache"] = True
+    return ident
 
 
 def check_or_write_run(run: Path, ident: dict[str, Any], extra: dict[str, Any], write: bool) -> None:
