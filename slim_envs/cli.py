@@ -72,10 +72,11 @@ def cmd_eval(args) -> int:
                      trials=args.trials, out=args.out, workers=args.workers, replan=args.replan,
                      policy_timeout_s=args.policy_timeout or None, record_actions=args.record_actions,
                      render_mode=args.render_mode, backend=args.backend, ray_address=args.ray_address,
-                     video=args.video)
+                     video=args.video, split=args.split)
     results = run_eval(cfg, show_progress=not args.quiet)
     agg = results["aggregate"]
-    print(f"\npolicy {args.policy}" + (" (uses privileged observations)" if results["policy"].get("uses_privileged") else ""))
+    print(f"\npolicy {args.policy}" + (" (uses privileged observations)" if results["policy"].get("uses_privileged") else "")
+          + (f" on the {args.split!r} split (tuning trials; the leaderboard takes test runs)" if args.split != "test" else ""))
     print(markdown_table(agg))
     print(f"\nresults: {args.out}/results.json  table: {args.out}/results.md  episodes: {args.out}/episodes.jsonl")
     print(f"pictures: {args.out}/progress.png (bar chart)  {args.out}/conditions_trial0.png (trial 0, every condition)"
@@ -142,6 +143,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--policy-timeout", type=float, default=60.0, help="seconds per policy call (0: no limit)")
     s.add_argument("--record-actions", action="store_true", help="save each episode's actions (for verify)")
     s.add_argument("--render-mode", choices=("fast", "pretty"), default="fast")
+    s.add_argument("--split", choices=protocol.SPLITS, default="test",
+                   help="trial stream: test (the protocol's trials, default) or val (held-out layouts for "
+                        "choosing settings such as --replan or a checkpoint; not accepted by the leaderboard)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=cmd_eval)
 

@@ -121,9 +121,11 @@ class SlimEnvironment(composer.Environment):
 
 
 def make(task: str, condition: str = "nominal", trial: int = 0, *, render: bool = True,
-         image_size: int = IMAGE_SIZE, render_mode: str = "fast", demo: bool = False) -> SlimEnvironment:
-    """Build the environment for one (task, condition); ``trial`` picks the layout and perturbation."""
+         image_size: int = IMAGE_SIZE, render_mode: str = "fast", demo: bool = False,
+         split: str = "test") -> SlimEnvironment:
+    """Build the environment for one (task, condition); ``trial`` picks the layout and perturbation of the
+    ``split``'s trial stream ("test": the evaluation trials; "val": held-out tuning trials)."""
     from slim_envs.tasks import get_task_class
     cls = get_task_class(task)
-    return SlimEnvironment(cls(trial=trial, condition=condition, demo=demo), render=render,
+    return SlimEnvironment(cls(trial=trial, condition=condition, demo=demo, split=split), render=render,
                            image_size=image_size, render_mode=render_mode)

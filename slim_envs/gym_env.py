@@ -36,9 +36,9 @@ class SlimGymEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
 
     def __init__(self, task: str, condition: str = "nominal", *, render_mode: str | None = "rgb_array",
-                 image_size: int = IMAGE_SIZE, scene_render_mode: str = "fast"):
+                 image_size: int = IMAGE_SIZE, scene_render_mode: str = "fast", split: str = "test"):
         from slim_envs.env import make
-        self._env = make(task, condition, 0, image_size=image_size, render_mode=scene_render_mode)
+        self._env = make(task, condition, 0, image_size=image_size, render_mode=scene_render_mode, split=split)
         self.render_mode = render_mode
         self._trial = -1
         img = spaces.Box(0, 255, (image_size, image_size, 3), np.uint8)

@@ -40,17 +40,20 @@ def save_png(path: str | Path, rgb: np.ndarray) -> Path:
     return path
 
 
-def render_scene(task: str, condition: str, trial: int, mode: str = "fast", size: int = 224) -> np.ndarray:
+def render_scene(task: str, condition: str, trial: int, mode: str = "fast", size: int = 224,
+                 split: str = "test") -> np.ndarray:
     from slim_envs.env import make
-    env = make(task, condition, trial, render_mode=mode, image_size=size)
+    env = make(task, condition, trial, render_mode=mode, image_size=size, split=split)
     try:
         return views(env.reset().observation)
     finally:
         env.close()
 
 
-def contact_sheet(tasks, conditions, trial: int, mode: str = "fast", size: int = 224) -> np.ndarray:
+def contact_sheet(tasks, conditions, trial: int, mode: str = "fast", size: int = 224,
+                  split: str = "test") -> np.ndarray:
     """One row per task, one column per condition; each tile shows both views."""
-    tiles = [label(render_scene(t, c, trial, mode, size), f"{t} / {c} / trial {trial}")
+    name = f"trial {trial}" if split == "test" else f"{split} trial {trial}"
+    tiles = [label(render_scene(t, c, trial, mode, size, split), f"{t} / {c} / {name}")
              for t in tasks for c in conditions]
     return grid(tiles, columns=len(conditions))

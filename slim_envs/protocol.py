@@ -8,6 +8,9 @@ Seeds are a stable hash, never Python's ``hash`` (salted per process) and never 
 - perturbation of trial i under a condition:  seed("perturbation", task, str(i), condition)
 - policy-side randomness of the episode:      seed("policy", task, str(i), condition)
 - demonstration j (never an evaluation trial): seed("demo-layout", task, str(j)) etc.
+- validation trial i (``--split val``):        seed("val-layout", task, str(i)) etc.: layouts of their own,
+  neither a test trial nor a demonstration, for choosing settings (replanning, checkpoints) without
+  looking at the test trials. The board takes test-split results only.
 
 Because the layout seed does not include the condition, trial i has the same object layout in every
 condition (paired twins); the perturbation draws from its own stream so it cannot shift the layout.
@@ -21,6 +24,7 @@ TASKS = ("carrot_in_bowl", "plate_stack", "toast_to_plate", "block_stack", "wipe
 CONDITIONS = ("nominal", "background", "lighting", "distractor")
 TRIALS_PER_CELL = 10
 MILESTONE_SCORES = (0.0, 0.5, 1.0)
+SPLITS = ("test", "val")     # "test": the evaluation trials every reported number uses; "val": for tuning
 
 
 def stable_seed(namespace: str, *parts: str) -> int:
@@ -29,16 +33,22 @@ def stable_seed(namespace: str, *parts: str) -> int:
     return int.from_bytes(hashlib.sha256(text.encode("utf-8")).digest()[:8], "little")
 
 
-def layout_seed(task: str, trial: int, *, demo: bool = False) -> int:
-    return stable_seed("demo-layout" if demo else "layout", task, str(trial))
+def _namespace(kind: str, demo: bool, split: str) -> str:
+    if demo:
+        return f"demo-{kind}"
+    return kind if check_name("split", split, SPLITS) == "test" else f"{split}-{kind}"
 
 
-def perturbation_seed(task: str, trial: int, condition: str, *, demo: bool = False) -> int:
-    return stable_seed("demo-perturbation" if demo else "perturbation", task, str(trial), condition)
+def layout_seed(task: str, trial: int, *, demo: bool = False, split: str = "test") -> int:
+    return stable_seed(_namespace("layout", demo, split), task, str(trial))
 
 
-def policy_seed(task: str, trial: int, condition: str, *, demo: bool = False) -> int:
-    return stable_seed("demo-policy" if demo else "policy", task, str(trial), condition)
+def perturbation_seed(task: str, trial: int, condition: str, *, demo: bool = False, split: str = "test") -> int:
+    return stable_seed(_namespace("perturbation", demo, split), task, str(trial), condition)
+
+
+def policy_seed(task: str, trial: int, condition: str, *, demo: bool = False, split: str = "test") -> int:
+    return stable_seed(_namespace("policy", demo, split), task, str(trial), condition)
 
 
 def check_name(kind: str, name: str, valid: tuple[str, ...] | list[str]) -> str:

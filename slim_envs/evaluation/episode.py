@@ -75,11 +75,12 @@ class _TimedCaller:
 
 
 def run_episode(env, policy, key: EpisodeKey, *, replan: int | None = None, policy_timeout_s: float | None = 60.0,
-                record_actions: bool = False, frame_callback=None) -> dict:
-    """Run one episode and return its record (see DESIGN.md section 4)."""
+                record_actions: bool = False, frame_callback=None, split: str = "test") -> dict:
+    """Run one episode and return its record (see DESIGN.md section 4). ``split`` names the trial stream
+    ``env`` was built for (slim_envs.make(..., split=)); the record's seeds come from it."""
     env.set_trial(key.trial)
     call = _TimedCaller(policy_timeout_s)
-    policy_seed = protocol.policy_seed(key.task, key.trial, key.condition)
+    policy_seed = protocol.policy_seed(key.task, key.trial, key.condition, split=split)
     actions: list[np.ndarray] = []
     policy_time = sim_time = 0.0
     error = None
@@ -115,8 +116,8 @@ def run_episode(env, policy, key: EpisodeKey, *, replan: int | None = None, poli
     summary = env.episode_summary()
     record = {
         "task": key.task, "condition": key.condition, "trial": key.trial,
-        "seed": protocol.layout_seed(key.task, key.trial),
-        "perturbation_seed": protocol.perturbation_seed(key.task, key.trial, key.condition),
+        "seed": protocol.layout_seed(key.task, key.trial, split=split),
+        "perturbation_seed": protocol.perturbation_seed(key.task, key.trial, key.condition, split=split),
         "policy_seed": policy_seed,
         "score": 0.0 if error else summary["score"],
         "milestones": summary["milestones"],

@@ -40,6 +40,6 @@ def progress_bar_chart(agg: dict, path: str | Path, title: str = "") -> Path:
     return path
 
 
-def conditions_sheet(tasks, conditions, trial: int, path: str | Path) -> Path:
+def conditions_sheet(tasks, conditions, trial: int, path: str | Path, split: str = "test") -> Path:
     from slim_envs import pictures
-    return pictures.save_png(path, pictures.contact_sheet(tasks, conditions, trial, mode="fast"))
+    return pictures.save_png(path, pictures.contact_sheet(tasks, conditions, trial, mode="fast", split=split))

@@ -52,15 +52,17 @@ def asset_digest() -> str:
     return assets_digest()
 
 
-def protocol_block(tasks, conditions, trials: int, *, replan, render_mode: str, image_size: int) -> dict:
+def protocol_block(tasks, conditions, trials: int, *, replan, render_mode: str, image_size: int,
+                   split: str = "test") -> dict:
     from slim_envs.tasks import get_task_class
     return {
         "version": protocol.PROTOCOL_VERSION,
         "tasks": list(tasks),
         "conditions": list(conditions),
         "trials": int(trials),
+        "split": split,
         "horizons": {t: get_task_class(t).INFO.horizon for t in tasks},
-        "seeds": SEED_DOC,
+        "seeds": SEED_DOC if split == "test" else f"{SEED_DOC}; split {split!r}: every namespace prefixed '{split}-'",
         "replan": replan,
         "render_mode": render_mode,
         "image_size": image_size,

@@ -39,14 +39,21 @@ class EvalConfig:
     ray_address: str | None = None  # None: start a local Ray instance; "auto" or host:port: join a cluster
     video: bool = False             # write OUT/videos/<task>/<condition>/<trial>.mp4 (both views)
     figures: bool = True            # write OUT/progress.png and OUT/conditions_trial0.png
+    split: str = "test"             # "test": the protocol's trials; "val": held-out tuning trials
+
+    def __post_init__(self) -> None:
+        protocol.check_name("split", self.split, protocol.SPLITS)
 
     def keys(self) -> list[EpisodeKey]:
         return [EpisodeKey(t, c, i) for t in self.tasks for c in self.conditions for i in range(self.trials)]
 
     def run_identity(self) -> dict:
         """What must match for episodes of an earlier run in the same directory to be reused."""
-        return {"policy": self.policy, "replan": self.replan, "render_mode": self.render_mode,
-                "image_size": self.image_size, "protocol": protocol.PROTOCOL_VERSION}
+        ident = {"policy": self.policy, "replan": self.replan, "render_mode": self.render_mode,
+                 "image_size": self.image_size, "protocol": protocol.PROTOCOL_VERSION}
+        if self.split != "test":      # only then: run directories written before splits existed still resume
+            ident["split"] = self.split
+        return ident
 
 
 # ---------------------------------------------------------------------------- worker side
@@ -81,7 +88,7 @@ def _worker_run(key: EpisodeKey) -> dict:
     envs = _WORKER["envs"]
     if (key.task, key.condition) not in envs:
         envs[(key.task, key.condition)] = make(key.task, key.condition, key.trial, render_mode=cfg.render_mode,
-                                               image_size=cfg.image_size)
+                                               image_size=cfg.image_size, split=cfg.split)
     env = envs[(key.task, key.condition)]
     try:
         policy = _worker_policy()
@@ -89,7 +96,8 @@ def _worker_run(key: EpisodeKey) -> dict:
         raise RuntimeError(f"could not load policy {cfg.policy!r}: {exc}") from exc
     video = VideoWriter(Path(cfg.out) / video_relpath(key)) if cfg.video else None
     record = run_episode(env, policy, key, replan=cfg.replan, policy_timeout_s=cfg.policy_timeout_s,
-                         record_actions=cfg.record_actions, frame_callback=video.add if video else None)
+                         record_actions=cfg.record_actions, frame_callback=video.add if video else None,
+                         split=cfg.split)
     if video is not None:
         record["video_path"] = str(video_relpath(key)) if video.close() else None
     if record.get("error"):
@@ -178,7 +186,7 @@ def run_eval(cfg: EvalConfig, *, show_progress: bool = True) -> dict:
     policy_meta = _policy_metadata(cfg.policy, load_policy)
     # Provenance is taken now, from the code and assets the workers are about to run.
     proto = protocol_block(cfg.tasks, cfg.conditions, cfg.trials, replan=cfg.replan,
-                           render_mode=cfg.render_mode, image_size=cfg.image_size)
+                           render_mode=cfg.render_mode, image_size=cfg.image_size, split=cfg.split)
     bar = _progress_bar(len(wanted), len(done), show_progress)
     start = time.perf_counter()
     with open(episodes_path, "a") as log:
@@ -202,7 +210,7 @@ def run_eval(cfg: EvalConfig, *, show_progress: bool = True) -> dict:
     if cfg.figures:
         from slim_envs.evaluation.figures import conditions_sheet, progress_bar_chart
         progress_bar_chart(results["aggregate"], out / "progress.png", title=f"policy: {cfg.policy}")
-        conditions_sheet(cfg.tasks, cfg.conditions, 0, out / "conditions_trial0.png")
+        conditions_sheet(cfg.tasks, cfg.conditions, 0, out / "conditions_trial0.png", split=cfg.split)
     return results
 
 

@@ -1,6 +1,7 @@
 """Validation of a results.json against the protocol: everything is checked before anything is stored.
 
 Rules (each failure is a problem naming what is wrong; any problem rejects the whole submission):
+- the test split only (a ``--split val`` run is refused with one message saying so);
 - protocol version equal to ``slim_envs.protocol.PROTOCOL_VERSION``; horizons equal to this package's;
 - the declared grid equals the required one (the whole protocol by default); with ``allow_partial`` a
   sub-grid of it is accepted and the entry is marked partial;
@@ -160,6 +161,10 @@ def validate_results(results, results_dir: Path | None, *, allow_partial: bool =
     proto, policy = results["protocol"], results["policy"]
     if not isinstance(proto, dict) or not isinstance(policy, dict):
         raise SubmissionError(["protocol and policy must be objects"])
+    if proto.get("split", "test") != "test":   # its seeds are another stream: say that, not 200 seed errors
+        raise SubmissionError([f"results are from the {proto.get('split')!r} split (eval --split), the trials "
+                               "for tuning; the leaderboard takes test-split results only (re-run without "
+                               "--split)"])
     _check_provenance(proto, problems)
     grid = _declared_grid(proto, problems)
     if grid is None:

@@ -49,7 +49,7 @@ class TableTask(composer.Task):
 
     INFO: TaskInfo
 
-    def __init__(self, *, trial: int = 0, condition=None, demo: bool = False):
+    def __init__(self, *, trial: int = 0, condition=None, demo: bool = False, split: str = "test"):
         from slim_envs.conditions import get_condition   # local: conditions import task helpers
         self.arena = TableArena()
         self.robot = JacoRobot()
@@ -61,6 +61,7 @@ class TableTask(composer.Task):
         self.build_scene()
         self._trial = trial
         self._demo = demo
+        self._split = protocol.check_name("split", split, protocol.SPLITS)
         self.condition = get_condition(condition or "nominal")
         # The scene must not depend on which trial the environment was built for: its own seed stream.
         self.condition.apply_to_scene(self, np.random.default_rng(
@@ -174,11 +175,13 @@ class TableTask(composer.Task):
         self._trial = int(trial)
 
     def layout_rng(self) -> np.random.Generator:
-        return np.random.default_rng(protocol.layout_seed(self.INFO.id, self._trial, demo=self._demo))
+        return np.random.default_rng(protocol.layout_seed(self.INFO.id, self._trial, demo=self._demo,
+                                                          split=self._split))
 
     def perturbation_rng(self) -> np.random.Generator:
         return np.random.default_rng(
-            protocol.perturbation_seed(self.INFO.id, self._trial, self.condition_name, demo=self._demo))
+            protocol.perturbation_seed(self.INFO.id, self._trial, self.condition_name, demo=self._demo,
+                                       split=self._split))
 
     @property
     def condition_name(self) -> str:
