@@ -29,6 +29,11 @@ def setup():
     return cfg, model, batch, latent
 
 
+def _other_actions(batch):
+    """Actions unlike the batch's, the same in every run (a seeded draw, not the global generator)."""
+    return torch.randn(batch.actions.shape, generator=torch.Generator().manual_seed(3)) * 3
+
+
 def _run(model, batch, latent, objective, actions, tau, future=None):
     with torch.no_grad():
         return model(objective, latent, batch.proprio, actions, tau, batch.lang, batch.lang_mask, future)
@@ -40,7 +45,7 @@ def test_observation_rows_never_see_actions(setup, objective):
     future = latent.flip(0) if objective == "idm" else None
     tau = torch.tensor([0.3, 0.8])
     obs_a, act_a = _run(model, batch, latent, objective, batch.actions, tau, future)
-    obs_b, act_b = _run(model, batch, latent, objective, torch.randn_like(batch.actions) * 3, tau, future)
+    obs_b, act_b = _run(model, batch, latent, objective, _other_actions(batch), tau, future)
     torch.testing.assert_close(obs_a, obs_b, rtol=0, atol=1e-6)                  # every obs row unchanged
     assert (act_a - act_b).abs().max() > 1e-2                                       # the actions did change
     # Changing only tau (the action stream's condition) must not reach the observation stream either.
@@ -52,9 +57,11 @@ def test_fdm_future_slots_read_the_actions(setup):
     cfg, model, batch, latent = setup
     tau = torch.ones(2)
     obs_a, _ = _run(model, batch, latent, "fdm", batch.actions, tau)
-    obs_b, _ = _run(model, batch, latent, "fdm", torch.randn_like(batch.actions) * 3, tau)
+    obs_b, _ = _run(model, batch, latent, "fdm", _other_actions(batch), tau)
     slots = slice(cfg.obs_len - cfg.num_future_slots, None)
-    assert (obs_a[:, slots] - obs_b[:, slots]).abs().max() > 1e-2
+    # Far above float noise (~1e-7). The untrained slots move by 4e-3..4e-2 over 200 draws of other actions,
+    # so a threshold of 1e-2 with an unseeded draw failed about one run in eight.
+    assert (obs_a[:, slots] - obs_b[:, slots]).abs().max() > 1e-4
 
 
 def test_fdm_blocks_state_and_current_rows_directly():
