@@ -122,3 +122,27 @@ def test_expert_puts_the_toast_on_the_plate(env):
         ts = env.step(policy.act(ts.observation)[0])
     assert task.score == 1.0 and task.reached["toast_grasped"] < task.reached["toast_on_plate"]
     assert task.steps < task.INFO.horizon
+
+
+def test_a_toaster_that_leaves_no_room_for_the_plate_is_drawn_again():
+    """val trial 2's first toaster draw leaves the plate no room (it raised before the redraw rule); the
+    protocol's test trials keep the layouts they were scored and demonstrated on (the committed expert
+    results hold their digests)."""
+    import json
+    from pathlib import Path
+
+    e = make("toast_to_plate", trial=2, render=False, split="val")
+    e.reset()
+    toaster, _ = e.task.object_pose(e.physics, "toaster")
+    plate, _ = e.task.object_pose(e.physics, "plate")
+    assert np.linalg.norm(plate[:2] - toaster[:2]) >= 0.23
+    e.close()
+    results = Path(__file__).resolve().parents[1] / "leaderboard" / "submissions" / "expert" / "results.json"
+    recorded = {r["trial"]: r["layout_digest"] for r in json.loads(results.read_text())["per_episode"]
+                if r["task"] == "toast_to_plate" and r["condition"] == "nominal"}
+    e = make("toast_to_plate", trial=0, render=False)
+    for trial, digest in sorted(recorded.items()):
+        e.set_trial(trial)
+        e.reset()
+        assert e.task.layout_digest == digest, trial
+    e.close()

@@ -6,6 +6,10 @@ import numpy as np
 MAX_TRIES = 1000
 
 
+class PlacementError(RuntimeError):
+    """No placement satisfied the constraints within MAX_TRIES draws."""
+
+
 def sample_separated(rng: np.random.Generator, n: int, low, high, min_dist: float,
                      avoid: list[tuple[np.ndarray, float]] = ()) -> list[np.ndarray]:
     """``n`` points uniform in the box [low, high] at least ``min_dist`` apart and away from ``avoid``
@@ -17,7 +21,7 @@ def sample_separated(rng: np.random.Generator, n: int, low, high, min_dist: floa
         ok = ok and all(np.linalg.norm(p - np.asarray(c)[:2]) >= r for p in pts for c, r in avoid)
         if ok:
             return pts
-    raise RuntimeError(f"could not place {n} objects {min_dist} m apart in {low}..{high} after {MAX_TRIES} tries")
+    raise PlacementError(f"could not place {n} objects {min_dist} m apart in {low}..{high} after {MAX_TRIES} tries")
 
 
 def yaw_quat(yaw: float) -> np.ndarray:

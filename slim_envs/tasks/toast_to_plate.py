@@ -31,11 +31,15 @@ import numpy as np
 
 from slim_envs.props import make_prop, prop_spec
 from slim_envs.tasks.base import Milestone, TableTask, TaskInfo
-from slim_envs.tasks.layout import place_on_table, sample_separated
+from slim_envs.tasks.layout import PlacementError, place_on_table, sample_separated
 
 TOASTER_LOW, TOASTER_HIGH = (-0.15, 0.40), (0.15, 0.52)
 PLATE_LOW, PLATE_HIGH = (-0.20, 0.30), (0.20, 0.52)
 MIN_SEPARATION = 0.23       # toaster footprint radius (0.13) + plate radius (0.045) + ~5 cm for the hand
+# A toaster near the middle of its box can leave no room for the plate at MIN_SEPARATION (about 3% of the
+# seeds, e.g. val trials 2 and 53); the toaster is then drawn again from the same generator. A layout
+# whose plate fitted at the first toaster draw consumes exactly the draws it did before this rule.
+TOASTER_DRAWS = 50
 SLOT_SHIFT = 0.01           # m, the toast's random offset along the slot
 SETTLE_GAP = 0.001          # m, the toast starts this far above the slot floor so it settles, not pops
 REST_SPEED = 0.05           # m/s
@@ -75,8 +79,15 @@ class ToastToPlate(TableTask):
 
     # ------------------------------------------------------------------ layout
     def initialize_layout(self, physics, rng: np.random.Generator) -> None:
-        toaster_xy = rng.uniform(TOASTER_LOW, TOASTER_HIGH)
-        (plate_xy,) = sample_separated(rng, 1, PLATE_LOW, PLATE_HIGH, 0.0, avoid=[(toaster_xy, MIN_SEPARATION)])
+        for draw in range(TOASTER_DRAWS):
+            toaster_xy = rng.uniform(TOASTER_LOW, TOASTER_HIGH)
+            try:
+                (plate_xy,) = sample_separated(rng, 1, PLATE_LOW, PLATE_HIGH, 0.0,
+                                               avoid=[(toaster_xy, MIN_SEPARATION)])
+                break
+            except PlacementError:
+                if draw == TOASTER_DRAWS - 1:
+                    raise
         toaster_yaw = rng.uniform(0.0, 2 * np.pi)
         shift = rng.uniform(-SLOT_SHIFT, SLOT_SHIFT)
         place_on_table(physics, self, "toaster", toaster_xy, yaw=toaster_yaw)
