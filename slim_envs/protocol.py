@@ -34,9 +34,12 @@ def stable_seed(namespace: str, *parts: str) -> int:
 
 
 def _namespace(kind: str, demo: bool, split: str) -> str:
+    check_name("split", split, SPLITS)
     if demo:
+        if split != "test":
+            raise ValueError(f"demo=True has its own seed stream; it takes no split (got {split!r})")
         return f"demo-{kind}"
-    return kind if check_name("split", split, SPLITS) == "test" else f"{split}-{kind}"
+    return kind if split == "test" else f"{split}-{kind}"
 
 
 def layout_seed(task: str, trial: int, *, demo: bool = False, split: str = "test") -> int:

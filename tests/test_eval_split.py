@@ -26,6 +26,8 @@ def test_val_seeds_are_a_stream_of_their_own():
     assert protocol.layout_seed(TASK, 0, split="test") == protocol.stable_seed("layout", TASK, "0")
     with pytest.raises(ValueError, match="unknown split 'train'; valid splits: test, val"):
         protocol.layout_seed(TASK, 0, split="train")
+    with pytest.raises(ValueError, match="demo=True has its own seed stream"):
+        protocol.policy_seed(TASK, 0, "nominal", demo=True, split="val")
 
 
 def test_val_trials_have_other_layouts_and_are_reproducible():

@@ -102,12 +102,12 @@ def identity(opts: TrainOptions, model_cfg: SlimConfig, train_cfg: TrainConfig, 
     frame cache does (its frames are rounded to whole grey levels after the resize), so it is recorded, and
     only when on, which keeps runs recorded before it existed resumable."""
     ident = {"stage": opts.stage, "data": str(Path(opts.data).resolve()), "windows": windows,
-            "init": str(Path(opts.init).resolve()) if opts.init else None,
-            "ablation": "stage2_only" if opts.stage == 2 and not opts.init else (
-                "no_ema" if opts.stage == 1 and not opts.ema else None),
-            "ema": opts.stage == 1 and opts.ema, "seed": opts.seed, "batch_size": batch_size,
-            "total_steps": total_steps, "model_config": config_to_dict(model_cfg),
-            "train_config": train_config_to_dict(train_cfg)}
+             "init": str(Path(opts.init).resolve()) if opts.init else None,
+             "ablation": "stage2_only" if opts.stage == 2 and not opts.init else (
+                 "no_ema" if opts.stage == 1 and not opts.ema else None),
+             "ema": opts.stage == 1 and opts.ema, "seed": opts.seed, "batch_size": batch_size,
+             "total_steps": total_steps, "model_config": config_to_dict(model_cfg),
+             "train_config": train_config_to_dict(train_cfg)}
     if opts.frame_cache:
         ident["frame_cache"] = True
     return ident

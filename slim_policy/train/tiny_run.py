@@ -23,7 +23,7 @@ step itself (2 torch threads, medians of 10 steps: 0.36 s with bf16 autocast, 0.
 Hence the default of 1 loader worker, and ``--precision fp32`` where bf16 is slower than fp32, as it
 is here. The committed SLIM-tiny reference: Stage 1 with --stage1-steps 1200 (bf16, 0.68 steps/s,
 29 min), then ``slim-policy train --stage 2 ... --steps 14000 --set train.precision=fp32 --threads 2
---workers 1`` (1.7-2.3 steps/s, ~2 h). ``--frame-cache --workers 0`` decodes and resizes each demo's views once (~6 min
+--workers 1`` (1.7-2.3 steps/s, ~2 h). ``--frame-cache`` (0 loader workers then) decodes and resizes each demo's views once (~6 min
 the first time every demo is drawn, with the step stalled meanwhile) and keeps them in RAM (5.3 GB
 resident for Stage 2); after that a Stage-2 step took a median 0.345 s (2.6-2.8 steps/s against 1.93),
 which pays off on runs longer than about half an hour. Scale the step counts with --stage1-steps /
@@ -56,11 +56,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--stage2-steps", type=int, default=STAGE2_STEPS)
     p.add_argument("--batch-size", type=int, default=None, help="global batch (default: the tiny preset's 32)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--workers", type=int, default=1,
-                   help="DataLoader workers (default 1: decodes the next JPEG batch while the step computes)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="DataLoader workers (default 1, which decodes the next JPEG batch while the step "
+                        "computes; 0 with --frame-cache, whose cache lives in the training process)")
     p.add_argument("--frame-cache", action="store_true",
-                   help="keep every view decoded and resized to 64 px in RAM (~3.7 GB for the 750 demos; with "
-                        "it, use --workers 0)")
+                   help="keep every view decoded and resized to 64 px in RAM (~3.7 GB for the 750 demos)")
     p.add_argument("--precision", choices=PRECISIONS, default=None,
                    help="autocast precision of both stages (default: the tiny preset's bf16; fp32 was faster "
                         "on the 2-core development CPU)")
@@ -79,7 +79,8 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(args.threads)
     overrides = (f"train.precision={args.precision}",) if args.precision else ()
     common = dict(config="tiny", data=str(demos), batch_size=args.batch_size, seed=args.seed,
-                  workers=args.workers, device=args.device, overrides=overrides, frame_cache=args.frame_cache)
+                  workers=args.workers if args.workers is not None else (0 if args.frame_cache else 1),
+                  device=args.device, overrides=overrides, frame_cache=args.frame_cache)
     for stage, steps, init in ((1, args.stage1_steps, None), (2, args.stage2_steps, str(out / "stage1"))):
         summary = train(TrainOptions(stage=stage, out=str(out / f"stage{stage}"), steps=steps, init=init, **common))
         print(json.dumps(summary), flush=True)
