@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 from dm_control import composer
 
+from slim_envs.numerics import norm
 from slim_envs.props import NOMINAL_TEXTURES, add_texture_material
 from slim_envs.spec import IMAGE_SIZE
 
@@ -27,9 +28,9 @@ WORKSPACE_CAMERA_FOVY = 52.0
 def lookat_xyaxes(pos, target, up=(0.0, 0.0, 1.0)) -> np.ndarray:
     """MJCF camera ``xyaxes`` for a camera at ``pos`` looking at ``target`` (image up ~ ``up``)."""
     forward = np.asarray(target, float) - np.asarray(pos, float)
-    forward /= np.linalg.norm(forward)
+    forward /= norm(forward)
     x_axis = np.cross(forward, up)
-    x_axis /= np.linalg.norm(x_axis)
+    x_axis /= norm(x_axis)
     y_axis = np.cross(x_axis, forward)
     return np.concatenate([x_axis, y_axis])
 

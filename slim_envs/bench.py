@@ -62,12 +62,15 @@ def _raw_rate(task: str, steps: int, render: bool) -> float:
 
 
 def run(task: str = "carrot_in_bowl", steps: int = 300, repeats: int = 3) -> dict:
-    rows = {}
-    for name, fn, render in [("env, 2 cameras rendered", _env_rate, True), ("raw MuJoCo, 2 renders", _raw_rate, True),
-                             ("env, no rendering", _env_rate, False), ("raw MuJoCo, physics only", _raw_rate, False)]:
-        rates = [fn(task, steps, render) for _ in range(repeats)]
-        rows[name] = statistics.median(rates)
-    return rows
+    """Median rates; the four measurements alternate within each repeat, so a load that comes and goes on
+    the machine affects the env and the raw limit alike and the ratios stay fair."""
+    cases = [("env, 2 cameras rendered", _env_rate, True), ("raw MuJoCo, 2 renders", _raw_rate, True),
+             ("env, no rendering", _env_rate, False), ("raw MuJoCo, physics only", _raw_rate, False)]
+    rates: dict[str, list[float]] = {name: [] for name, _, _ in cases}
+    for _ in range(repeats):
+        for name, fn, render in cases:
+            rates[name].append(fn(task, steps, render))
+    return {name: statistics.median(values) for name, values in rates.items()}
 
 
 def main(task: str, steps: int, repeats: int) -> int:

@@ -81,16 +81,27 @@ class SlimEnvironment(composer.Environment):
         return ts._replace(observation=self._observation())
 
     def step(self, action) -> dm_env.TimeStep:
+        """One control step. composer's own step runs Python hooks at every physics substep; ours sets
+        the actuator commands once (``before_step``), lets MuJoCo integrate the whole step
+        (``task.advance``) and then runs the per-step hooks, so the benchmark's code costs little beside
+        MuJoCo's (``slim-envs bench``)."""
         if self._reset_next_step:
             return self.reset()
-        ts = super().step(validate_action(action))
+        action = validate_action(action)
+        physics, task = self._physics, self.task
+        self._hooks.before_step(physics, action, self._random_state)
+        task.advance(physics)
+        self._hooks.after_step(physics, self._random_state)
+        reward = task.get_reward(physics)
+        discount = task.get_discount(physics)
         obs = self._observation()
-        if ts.last():
-            return ts._replace(observation=obs)
-        if self.task.steps >= self.horizon:   # time limit: truncation, discount stays 1
+        if task.should_terminate_episode(physics):
             self._reset_next_step = True
-            return dm_env.truncation(ts.reward, obs, ts.discount)
-        return ts._replace(observation=obs)
+            return dm_env.TimeStep(dm_env.StepType.LAST, reward, discount, obs)
+        if task.steps >= self.horizon:   # time limit: truncation, discount stays 1
+            self._reset_next_step = True
+            return dm_env.truncation(reward, obs, discount)
+        return dm_env.TimeStep(dm_env.StepType.MID, reward, discount, obs)
 
     def observation_spec(self):
         size = self._image_size
@@ -100,7 +111,21 @@ class SlimEnvironment(composer.Environment):
             spec["wrist_rgb"] = specs.Array((size, size, 3), np.uint8, name="wrist_rgb")
         spec["proprio"] = specs.Array((PROPRIO_DIM,), np.float32, name="proprio")
         spec["instruction"] = specs.StringArray((), name="instruction")
+        spec["privileged"] = self._privileged_spec()
         return spec
+
+    def _privileged_spec(self) -> dict:
+        """The task's privileged facts (fixed keys and shapes per task), read off a reset's observation."""
+        if getattr(self, "_privileged_spec_cache", None) is None:
+            if not self.task.layout_digest:   # no episode yet: lay out the current trial once
+                super().reset()               # (the next reset replays it exactly anyway)
+                self._reset_next_step = True
+            facts = self.task.privileged(self.physics)
+            self._privileged_spec_cache = {
+                key: (specs.StringArray((), name=key) if isinstance(value, str)
+                      else specs.Array(np.shape(value), np.asarray(value).dtype, name=key))
+                for key, value in facts.items()}
+        return self._privileged_spec_cache
 
     def action_spec(self):
         return specs.BoundedArray((ACTION_DIM,), np.float32, -1.0, 1.0, name="action")
@@ -109,7 +134,10 @@ class SlimEnvironment(composer.Environment):
         """Score, milestones (with the step first verified), steps and digests of the episode so far."""
         task = self.task
         return {"score": float(task.score), "milestones": dict(task.reached), "steps": int(task.steps),
-                "layout_digest": task.layout_digest, "final_state_digest": task.final_state_digest(self.physics)}
+                "layout_digest": task.layout_digest, "final_state_digest": task.final_state_digest(self.physics),
+                # The final positions themselves, so `leaderboard verify` can tell "same outcome, states
+                # within tolerance" from "diverged" when the digests differ.
+                "final_qpos": [round(float(x), 7) for x in self.physics.data.ptr.qpos]}
 
     def close(self):
         """Release the renderer and the physics; safe to call more than once."""

@@ -1,4 +1,11 @@
-"""Protocol version 1: tasks, conditions, and the documented seed derivation.
+"""Protocol version 2: tasks, conditions, and the documented seed derivation.
+
+Version 2 (simulation core v2) changed the episodes, not the trials: the arm and finger commands are set
+once per control step and tracked inside MuJoCo, the numerics no longer depend on the CPU, the proprio
+quaternion keeps the home orientation's hemisphere, and the eraser's felt has stiff contacts with the
+hand. The seed derivation below is version 1's, unchanged (``SEED_SCHEME``), so trial i has the same
+layout as in version 1; results of version 1 cannot be compared with version 2's and the leaderboard
+refuses them.
 
 Seeds are a stable hash, never Python's ``hash`` (salted per process) and never global RNG state:
 
@@ -19,7 +26,8 @@ from __future__ import annotations
 
 import hashlib
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
+SEED_SCHEME = "slim-bench/v1"   # the seed hash's prefix; kept from protocol 1 so layouts stay the same
 TASKS = ("carrot_in_bowl", "plate_stack", "toast_to_plate", "block_stack", "wipe_board")
 CONDITIONS = ("nominal", "background", "lighting", "distractor")
 TRIALS_PER_CELL = 10
@@ -29,7 +37,7 @@ SPLITS = ("test", "val")     # "test": the evaluation trials every reported numb
 
 def stable_seed(namespace: str, *parts: str) -> int:
     """A 64-bit seed from a documented, process-independent hash of its parts."""
-    text = "/".join((f"slim-bench/v{PROTOCOL_VERSION}", namespace, *map(str, parts)))
+    text = "/".join((SEED_SCHEME, namespace, *map(str, parts)))
     return int.from_bytes(hashlib.sha256(text.encode("utf-8")).digest()[:8], "little")
 
 

@@ -12,6 +12,7 @@ import dataclasses
 
 import numpy as np
 
+from slim_envs.numerics import norm, row_dots, row_norms
 from slim_envs.conditions.base import Condition
 from slim_envs.props import DISTRACTORS, make_prop
 from slim_envs.tasks.layout import quat_mul, yaw_quat
@@ -69,7 +70,7 @@ class DistractorCondition(Condition):
         for _ in range(self.max_tries):
             xy = rng.uniform(low + radius, high - radius)
             if (all(distance_to_polygon(xy, hull) >= radius + self.clearance for hull in hulls)
-                    and all(np.linalg.norm(xy - c) >= radius + r + self.clearance for c, r in placed)):
+                    and all(norm(xy - c) >= radius + r + self.clearance for c, r in placed)):
                 return xy
         raise RuntimeError("could not place a distractor clear of the task objects; the region is too crowded")
 
@@ -102,13 +103,13 @@ def convex_hull_2d(points: np.ndarray) -> np.ndarray:
 def distance_to_polygon(point: np.ndarray, hull: np.ndarray) -> float:
     """0 inside a convex CCW polygon, else the distance to its boundary."""
     if len(hull) == 1:
-        return float(np.linalg.norm(point - hull[0]))
+        return float(norm(point - hull[0]))
     edges = np.roll(hull, -1, axis=0) - hull
     rel = point - hull
     if len(hull) >= 3 and np.all(edges[:, 0] * rel[:, 1] - edges[:, 1] * rel[:, 0] >= 0):
         return 0.0
-    t = np.clip(np.einsum("ij,ij->i", rel, edges) / np.einsum("ij,ij->i", edges, edges), 0.0, 1.0)
-    return float(np.min(np.linalg.norm(rel - t[:, None] * edges, axis=1)))
+    t = np.clip(row_dots(rel, edges) / row_dots(edges, edges), 0.0, 1.0)
+    return float(np.min(row_norms(rel - t[:, None] * edges)))
 
 
 DISTRACTOR = DistractorCondition("distractor", "2-5 task-irrelevant objects placed clear of the task objects")

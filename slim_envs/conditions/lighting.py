@@ -6,11 +6,14 @@ headlight. A floor on total brightness keeps the scene visible.
 """
 from __future__ import annotations
 
+import math
+
 import colorsys
 import dataclasses
 
 import numpy as np
 
+from slim_envs.numerics import norm
 from slim_envs.conditions.base import Condition
 
 N_EXTRA_LIGHTS = 3
@@ -48,10 +51,10 @@ class LightingCondition(Condition):
             azimuth, elevation = rng.uniform(0, 2 * np.pi), rng.uniform(np.radians(30), np.radians(80))
             dist = rng.uniform(1.0, 1.8)
             target = np.array([rng.uniform(-0.25, 0.25), rng.uniform(0.25, 0.6), 0.0])
-            pos = target + dist * np.array([np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth),
-                                            np.sin(elevation)])
+            pos = target + dist * np.array([math.cos(elevation) * math.cos(azimuth), math.cos(elevation) * math.sin(azimuth),
+                                            math.sin(elevation)])
             model.light_pos[lid] = pos
-            model.light_dir[lid] = (target - pos) / np.linalg.norm(target - pos)
+            model.light_dir[lid] = (target - pos) / norm(target - pos)
             # Patterns: some lights are narrow spots that throw a pool of light, others broad.
             model.light_cutoff[lid] = rng.uniform(15, 60)
             model.light_exponent[lid] = rng.uniform(1, 20)

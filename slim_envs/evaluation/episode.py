@@ -128,6 +128,7 @@ def run_episode(env, policy, key: EpisodeKey, *, replan: int | None = None, poli
         "error": error,
         "layout_digest": summary["layout_digest"],
         "final_state_digest": summary["final_state_digest"],
+        "final_qpos": summary["final_qpos"],
         "actions_path": None,
     }
     if record_actions:

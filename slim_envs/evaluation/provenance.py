@@ -47,6 +47,45 @@ def git_commit() -> str | None:
         return None
 
 
+@functools.lru_cache(maxsize=1)
+def machine_fingerprint() -> dict:
+    """A short description of the machine a result came from: CPU, numpy's BLAS and the kernels it picked,
+    numpy's CPU-dispatched SIMD level, and the MuJoCo/numpy builds. Episodes do not depend on any of these
+    (tests/test_cross_cpu.py); ``leaderboard verify`` uses them to say when only the machine differs."""
+    import os
+
+    import mujoco
+    import numpy as np
+    info = {"arch": platform.machine(), "cpu": platform.processor() or None, "cpu_vendor": None}
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            key, _, value = line.partition(":")
+            if key.strip() == "model name" and info["cpu"] in (None, "", platform.machine()):
+                info["cpu"] = value.strip()
+            elif key.strip() == "vendor_id":
+                info["cpu_vendor"] = value.strip()
+            if info["cpu_vendor"] and info["cpu"]:
+                break
+    except OSError:
+        pass
+    blas = {}
+    try:
+        import threadpoolctl
+        for lib in threadpoolctl.threadpool_info():
+            if lib.get("user_api") == "blas":
+                blas = {"blas": f"{lib.get('internal_api')} {lib.get('version')}", "blas_coretype": lib.get("architecture")}
+                break
+    except Exception:   # noqa: BLE001 - a fingerprint is informative; never fail a run over it
+        pass
+    simd = np.show_config(mode="dicts").get("SIMD Extensions", {})
+    info.update(blas)
+    info.update({"numpy_simd_found": list(simd.get("found", [])), "numpy": np.__version__,
+                 "mujoco": mujoco.__version__, "python": platform.python_version(),
+                 "OPENBLAS_CORETYPE": os.environ.get("OPENBLAS_CORETYPE"),
+                 "NPY_DISABLE_CPU_FEATURES": os.environ.get("NPY_DISABLE_CPU_FEATURES")})
+    return info
+
+
 def asset_digest() -> str:
     from slim_envs.assets_gen import assets_digest
     return assets_digest()
@@ -71,4 +110,5 @@ def protocol_block(tasks, conditions, trials: int, *, replan, render_mode: str, 
         "assets_sha256": asset_digest(),
         "versions": {"mujoco": package_version("mujoco"), "dm_control": package_version("dm-control"),
                      "numpy": package_version("numpy"), "python": platform.python_version()},
+        "machine": machine_fingerprint(),
     }

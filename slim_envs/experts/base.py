@@ -7,12 +7,15 @@ noise perturbs the waypoints and the actions so demonstrations differ.
 """
 from __future__ import annotations
 
+import math
+
 import dataclasses
 from typing import Callable
 
 import mujoco
 import numpy as np
 
+from slim_envs.numerics import norm
 from slim_envs.policies.base import Policy
 from slim_envs.robot.controller import ControllerConfig, quat_from_axis_angle, rotation_error
 from slim_envs.spec import MAX_DELTA_POS, MAX_DELTA_ROT
@@ -24,7 +27,7 @@ DOWN_QUAT = np.array([0.0, 1.0, 0.0, 0.0])   # tool +z pointing down, closing ax
 def down_quat_with_yaw(yaw: float) -> np.ndarray:
     """Tool pointing straight down with its closing axis at angle ``yaw`` from world +x."""
     out = np.empty(4)
-    mujoco.mju_mulQuat(out, np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]), DOWN_QUAT)
+    mujoco.mju_mulQuat(out, np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]), DOWN_QUAT)
     return out
 
 
@@ -46,8 +49,8 @@ def _clip_max(vec: np.ndarray, limit: float) -> np.ndarray:
 
 
 def _clip_norm(vec: np.ndarray, limit: float) -> np.ndarray:
-    norm = float(np.linalg.norm(vec))
-    return vec * (limit / norm) if norm > limit else vec
+    length = norm(vec)
+    return vec * (limit / length) if length > limit else vec
 
 
 def _rotate(rotvec: np.ndarray, quat: np.ndarray) -> np.ndarray:
@@ -139,8 +142,8 @@ class ScriptedExpert(Policy):
     def at_target(self, obs: dict, phase: Phase, pos_tol: float | None = None) -> bool:
         pos, quat = self.tcp(obs)
         tpos, tquat = phase.target(obs)
-        return (np.linalg.norm(tpos - pos) < (pos_tol or self.pos_tolerance)
-                and np.linalg.norm(rotation_error(tquat, quat)) < self.rot_tolerance)
+        return (norm(tpos - pos) < (pos_tol or self.pos_tolerance)
+                and norm(rotation_error(tquat, quat)) < self.rot_tolerance)
 
     def gripper_settled(self, obs: dict, min_steps: int = 6, tol: float = 0.004) -> bool:
         """Closing has stopped: the closure changed less than ``tol`` over the last 3 steps."""
@@ -179,7 +182,7 @@ class ScriptedExpert(Policy):
         step_rot = _clip_max(rotation_error(tquat, cmd_quat), phase.speed * MAX_DELTA_ROT)
         next_quat = _rotate(step_rot, cmd_quat)
         lead_rot = rotation_error(next_quat, quat)
-        if np.linalg.norm(lead_rot) > self.max_lead_rot:
+        if norm(lead_rot) > self.max_lead_rot:
             next_quat = _rotate(_clip_norm(lead_rot, self.max_lead_rot), quat)
         dpos = (next_pos - cmd_pos) / MAX_DELTA_POS
         drot = rotation_error(next_quat, cmd_quat) / MAX_DELTA_ROT

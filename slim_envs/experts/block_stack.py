@@ -10,9 +10,12 @@ stack_order (indices into ("red", "green", "blue"), bottom block first).
 """
 from __future__ import annotations
 
+import math
+
 import mujoco
 import numpy as np
 
+from slim_envs.numerics import norm
 from slim_envs.experts.base import (
     CLOSE, OPEN, Phase, ScriptedExpert, at_height, down_quat_with_yaw, quat_axis, wrap_half_turn,
 )
@@ -66,7 +69,7 @@ def wrap_quarter_turn(angle: float) -> float:
 def yaw_of(quat: np.ndarray) -> float:
     """Heading of a quaternion's body x axis in the world xy plane."""
     axis = quat_axis(quat, 0)
-    return float(np.arctan2(axis[1], axis[0]))
+    return float(math.atan2(axis[1], axis[0]))
 
 
 def _rotate_vec(quat: np.ndarray, vec: np.ndarray) -> np.ndarray:
@@ -97,10 +100,10 @@ class BlockStackExpert(ScriptedExpert):
         tcp_yaw = yaw_of(self.tcp(obs)[1])
         face_yaw = yaw_of(p[f"{block}_quat"])
         others = [np.asarray(p[f"{c}_pos"], float) for c in COLORS if c != block]
-        nearest = min(others, key=lambda q: np.linalg.norm(q[:2] - pos[:2]))
-        towards = np.arctan2(nearest[1] - pos[1], nearest[0] - pos[0])
+        nearest = min(others, key=lambda q: norm(q[:2] - pos[:2]))
+        towards = math.atan2(nearest[1] - pos[1], nearest[0] - pos[0])
         candidates = [tcp_yaw + wrap_half_turn(face_yaw + k * np.pi / 2 - tcp_yaw) for k in (0, 1)]
-        return min(candidates, key=lambda yaw: abs(np.cos(yaw - towards)))
+        return min(candidates, key=lambda yaw: abs(math.cos(yaw - towards)))
 
     def _pick_and_place(self, block: str, base: str, size: float) -> list[Phase]:
         """Phases that pick ``block`` and put it on ``base``; targets are frozen under keys of this round."""
@@ -182,7 +185,7 @@ class BlockStackExpert(ScriptedExpert):
             p = o["privileged"]
             error = place(o)[0] - self.tcp(o)[0]
             on_base = float(p[f"{block}_pos"][2] - p[f"{base}_pos"][2]) < size + SEATED_GAP
-            return np.linalg.norm(error[:2]) < PLACE_TOL and (on_base or abs(error[2]) < PLACE_TOL)
+            return norm(error[:2]) < PLACE_TOL and (on_base or abs(error[2]) < PLACE_TOL)
 
         grasped = lambda o: hold(o, "closed", self.tcp)
         released = lambda o: hold(o, "released", self.tcp)

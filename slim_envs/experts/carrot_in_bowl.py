@@ -8,6 +8,8 @@ Reads ``privileged``: carrot_pos, carrot_quat (long axis = body +x, crown at -x)
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from slim_envs.experts.base import (
@@ -44,14 +46,14 @@ class CarrotInBowlExpert(ScriptedExpert):
         grasp_jitter = self.jitter(GRASP_JITTER) * np.array([1, 1, 0])
         drop_jitter = self.jitter(DROP_JITTER) * np.array([1, 1, 0])
         approach_z = APPROACH_Z + self.rng.uniform(-0.015, 0.015)
-        tcp_yaw = np.arctan2(*quat_axis(tcp_quat, 0)[1::-1])
+        tcp_yaw = math.atan2(*quat_axis(tcp_quat, 0)[1::-1])
 
         hold = self.hold
 
         def grasp_quat(o):
             def yaw(oo):
                 axis = quat_axis(oo["privileged"]["carrot_quat"], 0)
-                want = np.arctan2(axis[1], axis[0]) + np.pi / 2      # close across the carrot
+                want = math.atan2(axis[1], axis[0]) + np.pi / 2      # close across the carrot
                 return down_quat_with_yaw(tcp_yaw + wrap_half_turn(want - tcp_yaw))   # the shorter turn
             return hold(o, "grasp_quat", yaw)
 

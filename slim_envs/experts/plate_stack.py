@@ -16,10 +16,13 @@ from what it sees (at most ``MAX_REPLANS`` times).
 """
 from __future__ import annotations
 
+import math
+
 import itertools
 
 import numpy as np
 
+from slim_envs.numerics import norm
 from slim_envs.experts.base import (
     CLOSE, OPEN, Phase, ScriptedExpert, at_height, down_quat_with_yaw, quat_axis, wrap_half_turn,
 )
@@ -64,7 +67,7 @@ def _z(obs: dict, plate: str) -> float:
 def nested_on(obs: dict, upper: str, lower: str) -> bool:
     """``upper`` sits one nesting step above ``lower``, on its axis (from the privileged poses)."""
     step = float(obs["privileged"]["plate_nest_offset"][0])
-    return bool(np.linalg.norm(_xy(obs, upper) - _xy(obs, lower)) < NESTED_XY
+    return bool(norm(_xy(obs, upper) - _xy(obs, lower)) < NESTED_XY
                 and abs(_z(obs, upper) - _z(obs, lower) - step) < NESTED_DZ)
 
 
@@ -93,12 +96,12 @@ class PlateStackExpert(ScriptedExpert):
     # ------------------------------------------------------------------ planning
     def plan(self, obs: dict) -> list[Phase]:
         _, tcp_quat = self.tcp(obs)
-        tcp_yaw = float(np.arctan2(*quat_axis(tcp_quat, 0)[1::-1]))
+        tcp_yaw = float(math.atan2(*quat_axis(tcp_quat, 0)[1::-1]))
         stack = tallest_stack(obs)
         if len(stack) == 1:   # nothing stacked yet: the least carrying
-            stack = [min(PLATES, key=lambda n: sum(np.linalg.norm(_xy(obs, n) - _xy(obs, m)) for m in PLATES))]
+            stack = [min(PLATES, key=lambda n: sum(norm(_xy(obs, n) - _xy(obs, m)) for m in PLATES))]
         loose = sorted((n for n in PLATES if n not in stack),
-                       key=lambda n: np.linalg.norm(_xy(obs, n) - _xy(obs, stack[0])))
+                       key=lambda n: norm(_xy(obs, n) - _xy(obs, stack[0])))
         phases: list[Phase] = []
         top = stack[-1]
         for plate in loose:
@@ -115,9 +118,9 @@ class PlateStackExpert(ScriptedExpert):
         approach_z = APPROACH_Z + self.rng.uniform(-APPROACH_Z_JITTER, APPROACH_Z_JITTER)
         # Close along the perpendicular of the line to the nearest other plate, so the open fingers reach
         # away from it; turn the shorter way from the current tool yaw.
-        nearest = min((n for n in PLATES if n != plate), key=lambda n: np.linalg.norm(_xy(obs, n) - _xy(obs, plate)))
+        nearest = min((n for n in PLATES if n != plate), key=lambda n: norm(_xy(obs, n) - _xy(obs, plate)))
         away = _xy(obs, nearest) - _xy(obs, plate)
-        want = float(np.arctan2(away[1], away[0])) + np.pi / 2 + self.rng.uniform(-YAW_JITTER, YAW_JITTER)
+        want = float(math.atan2(away[1], away[0])) + np.pi / 2 + self.rng.uniform(-YAW_JITTER, YAW_JITTER)
         quat = down_quat_with_yaw(tcp_yaw + wrap_half_turn(want - tcp_yaw))
 
         def hold(o, name, fn):
@@ -146,7 +149,7 @@ class PlateStackExpert(ScriptedExpert):
             return _z(o, below) + float(o["privileged"]["plate_nest_offset"][0]) + tcp_above_plate
 
         def aligned(o, e) -> bool:
-            return (np.linalg.norm(stack_xy(o) - _xy(o, plate)) < ALIGN_TOLERANCE
+            return (norm(stack_xy(o) - _xy(o, plate)) < ALIGN_TOLERANCE
                     and abs(e.tcp(o)[0][2] - e.phases[e.phase_index].target(o)[0][2]) < ALIGN_HEIGHT_TOLERANCE)
 
         def reached(tol):

@@ -7,9 +7,12 @@ toast_lowest_z, toaster_pos, toaster_top_z, plate_pos, plate_height.
 """
 from __future__ import annotations
 
+import math
+
 import mujoco
 import numpy as np
 
+from slim_envs.numerics import dot, norm
 from slim_envs.experts.base import (
     CLOSE, OPEN, Phase, ScriptedExpert, down_quat_with_yaw, quat_axis, raised, wrap_half_turn,
 )
@@ -56,7 +59,7 @@ class ToastToPlateExpert(ScriptedExpert):
 
     def plan(self, obs: dict) -> list[Phase]:
         _, tcp_quat = self.tcp(obs)
-        tcp_yaw = np.arctan2(*quat_axis(tcp_quat, 0)[1::-1])
+        tcp_yaw = math.atan2(*quat_axis(tcp_quat, 0)[1::-1])
         grasp_jitter = self.jitter(1.0, 2) * np.asarray(GRASP_JITTER)
         drop_jitter = self.jitter(DROP_JITTER) * np.array([1, 1, 0])
         priv0 = obs["privileged"]
@@ -69,7 +72,7 @@ class ToastToPlateExpert(ScriptedExpert):
             def pose(oo):
                 p = oo["privileged"]
                 axes = [quat_axis(p["toast_quat"], i) for i in range(3)]
-                want = np.arctan2(axes[1][1], axes[1][0])          # close across the slice's thickness
+                want = math.atan2(axes[1][1], axes[1][0])          # close across the slice's thickness
                 quat = down_quat_with_yaw(tcp_yaw + wrap_half_turn(want - tcp_yaw))
                 top = np.asarray(p["toast_pos"], float) + 0.5 * float(p["toast_height"][0]) * axes[2]
                 point = top + grasp_jitter[0] * axes[0] - (GRASP_DEPTH + grasp_jitter[1]) * axes[2]
@@ -90,16 +93,16 @@ class ToastToPlateExpert(ScriptedExpert):
             # limit, inward reaches past the plate), toward the toaster's side so the wrist, behind the hand,
             # stays clear of the toaster; thumb up or down, whichever is the smaller turn of the wrist.
             def choose(oo):
-                radial = np.append(plate_xy / np.linalg.norm(plate_xy), 0.0)
+                radial = np.append(plate_xy / norm(plate_xy), 0.0)
                 tangent = np.array([-radial[1], radial[0], 0.0])
-                if np.dot(tangent[:2], toaster_xy - plate_xy) < 0:
+                if dot(tangent[:2], toaster_xy - plate_xy) < 0:
                     tangent = -tangent
                 down = np.array([0.0, 0.0, -1.0])
-                z = np.cos(TILT) * tangent + np.sin(TILT) * down
-                x_up = np.sin(TILT) * tangent - np.cos(TILT) * down
+                z = math.cos(TILT) * tangent + math.sin(TILT) * down
+                x_up = math.sin(TILT) * tangent - math.cos(TILT) * down
                 quat_now = self.tcp(oo)[1]
                 options = [_quat_from_axes(sign * x_up, z) for sign in (1.0, -1.0)]
-                return min(options, key=lambda q: np.linalg.norm(rotation_error(q, quat_now)))
+                return min(options, key=lambda q: norm(rotation_error(q, quat_now)))
             return hold(o, "place_quat", choose)
 
         def tcp_from_toast(o):
@@ -133,7 +136,7 @@ class ToastToPlateExpert(ScriptedExpert):
             # lower fingers under the slice and flip it off the plate.
             point, quat = released(o)
             back = quat_axis(quat, 2) * np.array([1.0, 1.0, 0.0])
-            return point - WITHDRAW * back / np.linalg.norm(back), quat
+            return point - WITHDRAW * back / norm(back), quat
 
         return [
             Phase("approach", raised(grasp_pose, APPROACH_DZ), OPEN,

@@ -10,8 +10,11 @@ pinch axis, so the felt's drag cannot pivot the eraser in the fingers.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
+from slim_envs.numerics import dot, norm, row_dots, row_norms
 from slim_envs.experts.base import (
     CLOSE, OPEN, Phase, ScriptedExpert, at_height, down_quat_with_yaw, quat_axis, raised, wrap_half_turn,
 )
@@ -53,7 +56,7 @@ class WipeBoardExpert(ScriptedExpert):
 
     def plan(self, obs: dict) -> list[Phase]:
         _, tcp_quat = self.tcp(obs)
-        tcp_yaw = np.arctan2(*quat_axis(tcp_quat, 0)[1::-1])
+        tcp_yaw = math.atan2(*quat_axis(tcp_quat, 0)[1::-1])
         grasp_jitter = self.rng.uniform(-GRASP_JITTER, GRASP_JITTER)
         approach_z = APPROACH_Z + self.rng.uniform(-APPROACH_JITTER, APPROACH_JITTER)
 
@@ -63,7 +66,7 @@ class WipeBoardExpert(ScriptedExpert):
             def pose(oo):
                 p = oo["privileged"]
                 long_axis = quat_axis(p["eraser_quat"], 0)
-                want = np.arctan2(long_axis[1], long_axis[0]) + np.pi / 2      # close across the handle
+                want = math.atan2(long_axis[1], long_axis[0]) + np.pi / 2      # close across the handle
                 quat = down_quat_with_yaw(tcp_yaw + wrap_half_turn(want - tcp_yaw))
                 point = np.asarray(p["eraser_pos"], float) + grasp_jitter * long_axis
                 point = point - PINCH_OFFSET * quat_axis(quat, 1)
@@ -101,7 +104,7 @@ class WipeBoardExpert(ScriptedExpert):
         def sweep(o):
             path = sweep_path(o)
             k = self.memory.setdefault("waypoint", 0)
-            while k < len(path) - 1 and np.linalg.norm(felt_xy(o) - path[k]) < WAYPOINT_TOL:
+            while k < len(path) - 1 and norm(felt_xy(o) - path[k]) < WAYPOINT_TOL:
                 k += 1
             self.memory["waypoint"] = k
             return felt_target(o, path[k], -PRESS_DEPTH)
@@ -109,7 +112,7 @@ class WipeBoardExpert(ScriptedExpert):
         def swept(o, e):
             path = sweep_path(o)
             last = self.memory.get("waypoint", 0) >= len(path) - 1
-            return wiped(o, e) or (last and np.linalg.norm(felt_xy(o) - path[-1]) < WAYPOINT_TOL)
+            return wiped(o, e) or (last and norm(felt_xy(o) - path[-1]) < WAYPOINT_TOL)
 
         def chase(o):
             """Felt onto the remaining mark nearest to it."""
@@ -118,7 +121,7 @@ class WipeBoardExpert(ScriptedExpert):
             if left.size == 0:
                 return felt_target(o, felt_xy(o), -PRESS_DEPTH)
             marks = np.asarray(p["mark_pos"], float)[left, :2]
-            nearest = marks[np.argmin(np.linalg.norm(marks - felt_xy(o), axis=1))]
+            nearest = marks[np.argmin(row_norms(marks - felt_xy(o)))]
             return felt_target(o, nearest, -PRESS_DEPTH)
 
         def wiped(o, e):
@@ -154,7 +157,7 @@ class WipeBoardExpert(ScriptedExpert):
         if self.phase_name not in CARRYING_PHASES or "felt_offset" not in self.memory:
             return False
         held_at = self.tcp(obs)[0] - self.memory["felt_offset"]
-        away = np.linalg.norm(np.asarray(obs["privileged"]["eraser_pos"], float) - held_at) > LOST_DISTANCE
+        away = norm(np.asarray(obs["privileged"]["eraser_pos"], float) - held_at) > LOST_DISTANCE
         return bool(away or self.gripper_closure(obs) > EMPTY_CLOSURE)
 
     def _boustrophedon(self, obs: dict) -> list[np.ndarray]:
@@ -162,11 +165,11 @@ class WipeBoardExpert(ScriptedExpert):
         stacked along its long axis u, alternating direction."""
         p = obs["privileged"]
         u = quat_axis(p["eraser_quat"], 0)[:2]
-        u = u / np.linalg.norm(u)
+        u = u / norm(u)
         v = np.array([-u[1], u[0]])
         marks = np.asarray(p["mark_pos"], float)[np.asarray(p["mark_present"]) > 0.5, :2]
         half_u, _ = np.asarray(p["felt_half"], float)
-        mu, mv = marks @ u, marks @ v
+        mu, mv = row_dots(marks, u), row_dots(marks, v)
         band = 2 * half_u - ROW_OVERLAP
         # Rows centred on the marks, ``band`` apart, each covering 2 * half_u: enough of them that the
         # outer rows reach EDGE_MARGIN past the outermost marks.
@@ -176,9 +179,9 @@ class WipeBoardExpert(ScriptedExpert):
         ends_v = (mv.min() - SWEEP_OVERSHOOT, mv.max() + SWEEP_OVERSHOOT)
         # Start from the end nearer the eraser, so the first row begins where the felt arrives.
         start = np.asarray(p["eraser_pos"], float)[:2]
-        if abs(start @ v - ends_v[1]) < abs(start @ v - ends_v[0]):
+        if abs(dot(start, v) - ends_v[1]) < abs(dot(start, v) - ends_v[0]):
             ends_v = ends_v[::-1]
-        if abs(start @ u - centres_u[-1]) < abs(start @ u - centres_u[0]):
+        if abs(dot(start, u) - centres_u[-1]) < abs(dot(start, u) - centres_u[0]):
             centres_u = centres_u[::-1]
         path = []
         for row, cu in enumerate(centres_u):

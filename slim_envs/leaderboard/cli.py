@@ -89,11 +89,11 @@ def cmd_compare(args) -> int:
 
 @_database_errors
 def cmd_verify(args) -> int:
-    from slim_envs.leaderboard.verify import verify_entry
+    from slim_envs.leaderboard.verify import DIVERGED, verify_entry
     with _database(args) as engine:
         report = verify_entry(engine, args.id, show_progress=not args.quiet)
     print(report.text())
-    return 0 if report.ok else 1
+    return 1 if report.verdict == DIVERGED else 0
 
 
 @_database_errors

@@ -197,6 +197,15 @@ def episode_records(engine, entry_id: int) -> list[dict]:
     return out
 
 
+def results_json(engine, entry_id: int) -> str:
+    """The results file an entry was submitted with, as stored."""
+    with engine.connect() as conn:
+        text = conn.execute(sa.select(submissions.c.results_json).where(submissions.c.id == entry_id)).scalar()
+    if text is None:
+        raise ValueError(f"no leaderboard entry {entry_id}")
+    return text
+
+
 def record_verification(engine, entry_id: int, *, ok: bool, checked: int, mismatches: int, package_sha256: str,
                         report: list) -> None:
     def transaction():

@@ -3,33 +3,51 @@
 The runner executes each policy chunk open-loop and records every executed action, so resetting the
 trial and stepping the flat log reproduces the episode bit for bit: the same score, milestones, steps and
 final MuJoCo state digest. Rendering does not touch the physics, so replays run without it (fast).
+
+Each episode, and the entry as a whole (its worst episode), gets one of three verdicts:
+
+- ``identical``: every recorded field, the final-state digest included, is reproduced bit for bit;
+- ``same outcome``: score, milestones and steps are reproduced and the final positions (``final_qpos``)
+  agree within ``STATE_TOLERANCE``, but not the bits;
+- ``diverged``: anything else.
+
+A report that is not ``identical`` names the likely cause: the benchmark's source, the pinned package
+versions, the assets, or, when those all agree, only the machine (its fingerprint is compared).
 """
 from __future__ import annotations
 
 import dataclasses
+import json
 import sys
 
 from slim_envs.leaderboard import storage
+
+
+IDENTICAL, SAME_OUTCOME, DIVERGED = "identical", "same outcome", "diverged"
+VERDICTS = (IDENTICAL, SAME_OUTCOME, DIVERGED)   # from best to worst
+STATE_TOLERANCE = 1e-3   # m or rad: largest final qpos difference that still counts as the same outcome
 
 
 @dataclasses.dataclass(frozen=True)
 class EpisodeResult:
     key: tuple[str, str, int]
     mismatches: tuple[str, ...]
+    verdict: str = IDENTICAL
 
     @property
     def ok(self) -> bool:
         return not self.mismatches
 
     def as_dict(self) -> dict:
-        return {"episode": "/".join(map(str, self.key)), "ok": self.ok, "mismatches": list(self.mismatches)}
+        return {"episode": "/".join(map(str, self.key)), "ok": self.ok, "verdict": self.verdict,
+                "mismatches": list(self.mismatches)}
 
 
 @dataclasses.dataclass(frozen=True)
 class Report:
     entry_id: int
     episodes: list[EpisodeResult]
-    caveats: list[str]          # why a mismatch may not mean tampering (other assets or code)
+    caveats: list[str]          # what differs between the entry's run and this replay (the likely causes)
 
     @property
     def failed(self) -> list[EpisodeResult]:
@@ -39,17 +57,32 @@ class Report:
     def ok(self) -> bool:
         return not self.failed
 
+    @property
+    def verdict(self) -> str:
+        """The entry's verdict: its worst episode's."""
+        return max((e.verdict for e in self.episodes), key=VERDICTS.index, default=IDENTICAL)
+
     def text(self) -> str:
-        lines = [f"entry {self.entry_id}: replayed {len(self.episodes)} episode(s); "
-                 + ("every one matches its record" if self.ok else f"{len(self.failed)} do NOT match")]
+        counts = {v: sum(e.verdict == v for e in self.episodes) for v in VERDICTS}
+        summary = {IDENTICAL: "every one matches its record bit for bit",
+                   SAME_OUTCOME: (f"verdict: same outcome ({counts[IDENTICAL]} identical, {counts[SAME_OUTCOME]} "
+                                  f"with equal scores, milestones and steps and final positions within "
+                                  f"{STATE_TOLERANCE:g}, but other bits)"),
+                   DIVERGED: (f"verdict: diverged ({counts[DIVERGED]} episode(s) do NOT match; "
+                              f"{counts[IDENTICAL]} identical, {counts[SAME_OUTCOME]} same outcome)")}[self.verdict]
+        lines = [f"entry {self.entry_id}: replayed {len(self.episodes)} episode(s); {summary}"]
         for ep in self.failed:
-            lines.append(f"  {'/'.join(map(str, ep.key))}: " + "; ".join(ep.mismatches))
-        lines += [f"  note: {c}" for c in self.caveats]
+            lines.append(f"  {'/'.join(map(str, ep.key))} [{ep.verdict}]: " + "; ".join(ep.mismatches))
+        if not self.ok:
+            lines += [f"  likely cause: {c}" for c in self.caveats] or [
+                "  likely cause: none found (same source, packages, assets and machine): the entry's records "
+                "do not come from these action logs"]
         return "\n".join(lines)
 
 
-def replay_episode(env, rec: dict) -> EpisodeResult:
-    """Reset the trial, step the recorded actions, and compare with the stored record."""
+def replay_episode(env, rec: dict, final_qpos=None) -> EpisodeResult:
+    """Reset the trial, step the recorded actions, and compare with the stored record (``final_qpos``: the
+    recorded final positions, when the results file has them)."""
     key = (rec["task"], rec["condition"], rec["trial"])
     actions = rec["actions"]
     env.set_trial(rec["trial"])
@@ -70,27 +103,59 @@ def replay_episode(env, rec: dict) -> EpisodeResult:
         problems.append(f"steps recorded {rec['steps']}, replay gives {got['steps']}")
     if rec["layout_digest"] != got["layout_digest"]:
         problems.append(f"layout_digest recorded {rec['layout_digest'][:12]}, replay gives {got['layout_digest'][:12]}")
+    outcome_differs = bool(problems)
     if rec["final_state_digest"] != got["final_state_digest"]:
         problems.append(f"final_state_digest recorded {rec['final_state_digest'][:12]}, replay gives "
                         f"{got['final_state_digest'][:12]}")
-    return EpisodeResult(key, tuple(problems))
+    if not problems:
+        return EpisodeResult(key, (), IDENTICAL)
+    if outcome_differs or final_qpos is None or len(final_qpos) != len(got["final_qpos"]):
+        if not outcome_differs:
+            problems.append("the results file records no final positions to compare within tolerance")
+        return EpisodeResult(key, tuple(problems), DIVERGED)
+    gap = max(abs(float(a) - float(b)) for a, b in zip(final_qpos, got["final_qpos"]))
+    if gap <= STATE_TOLERANCE:
+        problems.append(f"final positions within {gap:.2g} of the record")
+        return EpisodeResult(key, tuple(problems), SAME_OUTCOME)
+    problems.append(f"final positions differ by up to {gap:.2g} (tolerance {STATE_TOLERANCE:g})")
+    return EpisodeResult(key, tuple(problems), DIVERGED)
 
 
-def _caveats(entry: storage.Entry) -> list[str]:
-    import importlib.metadata
-
+def _caveats(entry: storage.Entry, protocol_block: dict) -> list[str]:
+    """What differs between the run that made the entry and this replay, most likely cause first."""
     from slim_envs.assets_gen import assets_digest
-    from slim_envs.evaluation.provenance import package_digest
+    from slim_envs.evaluation.provenance import machine_fingerprint, package_digest, package_version
     out = []
-    if entry.assets_sha256 != assets_digest():
-        out.append("the entry was produced on other assets than the current ones; mismatches may come from that")
     if entry.package_sha256 != package_digest():
-        out.append("the benchmark's source has changed since the entry was produced (package sha256 differs); "
-                   "a mismatch may come from a changed simulator")
-    if entry.mujoco_version != importlib.metadata.version("mujoco"):
-        out.append(f"the entry ran on MuJoCo {entry.mujoco_version}, this replay on "
-                   f"{importlib.metadata.version('mujoco')}")
+        out.append("the benchmark's source differs from the entry's (package sha256); a changed simulator "
+                   "changes episodes")
+    recorded = protocol_block.get("versions") or {}
+    for dist, key in (("mujoco", "mujoco"), ("dm-control", "dm_control"), ("numpy", "numpy")):
+        if recorded.get(key) and recorded.get(key) != package_version(dist):
+            out.append(f"package versions differ: the entry ran on {dist} {recorded.get(key)}, this replay on "
+                       f"{package_version(dist)}")
+    if entry.assets_sha256 != assets_digest():
+        out.append("the entry was produced on other assets than the current ones")
+    if not out:
+        theirs, ours = protocol_block.get("machine"), machine_fingerprint()
+        if not theirs:
+            out.append("only the machine can differ (same source, packages and assets; the entry records no "
+                       "machine fingerprint)")
+        else:
+            keys = [k for k in ("cpu", "cpu_vendor", "arch", "blas", "blas_coretype", "numpy_simd_found")
+                    if theirs.get(k) != ours.get(k)]
+            if keys:
+                out.append("only the machine differs (same source, packages and assets): "
+                           + ", ".join(f"{k} {theirs.get(k)!r} vs {ours.get(k)!r}" for k in keys))
     return out
+
+
+def _recorded_final_qpos(engine, entry_id: int) -> tuple[dict, dict]:
+    """(final_qpos by episode key, the protocol block) from the entry's submitted results file."""
+    results = json.loads(storage.results_json(engine, entry_id))
+    qpos = {(r.get("task"), r.get("condition"), r.get("trial")): r.get("final_qpos")
+            for r in results.get("per_episode", []) if isinstance(r, dict)}
+    return qpos, results.get("protocol") or {}
 
 
 def verify_entry(engine, ident, *, show_progress: bool = False, record: bool = True) -> Report:
@@ -104,6 +169,7 @@ def verify_entry(engine, ident, *, show_progress: bool = False, record: bool = T
         raise ValueError(f"entry {entry.id} ({entry.name!r}) has no action logs to replay; evaluate with "
                          "`slim-envs eval --record-actions` and submit that results file")
     records = storage.episode_records(engine, entry.id)
+    final_qpos, protocol_block = _recorded_final_qpos(engine, entry.id)
     envs: dict = {}
     results = []
     try:
@@ -111,13 +177,14 @@ def verify_entry(engine, ident, *, show_progress: bool = False, record: bool = T
             cell = (rec["task"], rec["condition"])
             if cell not in envs:
                 envs[cell] = make(rec["task"], rec["condition"], rec["trial"], render=False)
-            results.append(replay_episode(envs[cell], rec))
+            results.append(replay_episode(envs[cell], rec, final_qpos.get((rec["task"], rec["condition"],
+                                                                            rec["trial"]))))
     finally:
         for env in envs.values():
             env.close()
-    report = Report(entry.id, results, _caveats(entry))
+    report = Report(entry.id, results, _caveats(entry, protocol_block))
     if record:
-        storage.record_verification(engine, entry.id, ok=report.ok, checked=len(results),
+        storage.record_verification(engine, entry.id, ok=report.verdict != DIVERGED, checked=len(results),
                                     mismatches=len(report.failed), package_sha256=package_digest(),
                                     report=[r.as_dict() for r in results if not r.ok])
     return report

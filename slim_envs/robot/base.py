@@ -1,7 +1,7 @@
 """The small robot interface the tasks talk to, so another arm can be added later.
 
 A robot owns its MJCF entity, its cameras on the body, the mapping from the 7-D end-effector action to
-actuator commands, and its proprioception. Tasks never touch joints or actuators directly.
+actuator commands (once per control step), and its proprioception. Tasks never touch joints or actuators directly.
 """
 from __future__ import annotations
 
@@ -31,11 +31,8 @@ class Robot(abc.ABC):
 
     @abc.abstractmethod
     def set_action(self, physics, action: np.ndarray) -> None:
-        """Take one validated, clipped action (7,) at the start of a control step."""
-
-    @abc.abstractmethod
-    def before_substep(self, physics, substep: int) -> None:
-        """Update actuator commands before physics substep ``substep`` of the control step."""
+        """Take one validated, clipped action (7,) at the start of a control step and set the actuator
+        commands for the whole step (MuJoCo's servos track them; nothing runs between substeps)."""
 
     @abc.abstractmethod
     def proprio(self, physics) -> np.ndarray:

@@ -3,9 +3,12 @@
 Model changes we make (documented because they change behaviour from dm_control's defaults):
 - ``gravcomp="1"`` on every arm and hand body: velocity servos alone let the arm sag ~1 cm in 2 s.
 - The tool centre is the hand's ``pinchsite`` (+z along the fingers, x the closing axis).
-- Finger actuators: ``forcerange`` raised from 1 to FINGER_FORCE N m (the thumb, which opposes two
-  fingers, twice that) so light dishes and blocks can be held 10 cm out from the palm (1 N m,
-  dm_control's value, drops them) and the pinch is balanced.
+- Finger actuators: dm_control's velocity servos are replaced by position servos on the finger angle
+  (kp = FINGER_KP, kv = FINGER_KV: the velocity servo's gain 10 times the former 20/s closure gain), so
+  MuJoCo tracks the gripper command between control steps with no Python per substep; ``forcerange``
+  raised from 1 to FINGER_FORCE N m (the thumb, which opposes two fingers, twice that) so light dishes
+  and blocks can be held 10 cm out from the palm (1 N m, dm_control's value, drops them) and the pinch
+  is balanced.
 - A wrist camera on the hand, mounted beside the palm (perpendicular to the closing axis, so the
   fingers do not block it), looking along the fingers.
 """
@@ -16,17 +19,33 @@ import mujoco
 from dm_control.entities.manipulators import kinova
 
 from slim_envs.arena import lookat_xyaxes
+from slim_envs.numerics import transform_points
 from slim_envs.robot.base import Robot
 from slim_envs.robot.controller import ControllerConfig, EndEffectorController
 from slim_envs.spec import MAX_DELTA_POS, MAX_DELTA_ROT, PROPRIO_DIM
 
 FINGER_OPEN, FINGER_CLOSED = 0.15, 1.35      # finger joint angle (rad) at -1 / +1 gripper action
 FINGER_FORCE = 2.0                            # N m per finger actuator
-FINGER_VMAX = 5.0                             # rad/s
+FINGER_KP = 200.0                             # N m / rad: the grip force saturates at FINGER_FORCE
+FINGER_KV = 10.0                              # N m s / rad: with the joints' 0.1 armature, about critically damped
 WRIST_CAMERA_FOVY = 75.0
 # Elbow-up home pose (arm joints 1-6, rad): tool centre ~(0, 0.40, 0.30) m, pointing straight down,
 # closing axis along world x. Found once with IK (see tests/test_robot.py, which re-derives the pose).
 HOME_QPOS = np.array([-1.4372, 2.7832, 4.6836, 0.4254, -1.4724, 0.5590])
+
+
+class _ServoHand(kinova.JacoHand):
+    """dm_control's Jaco hand with position servos on the fingers (see the module docstring)."""
+
+    def _build(self, *args, **kwargs):
+        super()._build(*args, **kwargs)
+        for act in self._finger_actuators:
+            act.remove()
+        self._finger_actuators = [
+            joint.root.actuator.add("position", joint=joint, name=joint.name, kp=FINGER_KP, kv=FINGER_KV,
+                                    ctrllimited=True, ctrlrange=(FINGER_OPEN, FINGER_CLOSED),
+                                    forcelimited=True, forcerange=(-FINGER_FORCE, FINGER_FORCE))
+            for joint in self._joints]
 
 
 class JacoRobot(Robot):
@@ -36,7 +55,7 @@ class JacoRobot(Robot):
 
     def __init__(self, controller: ControllerConfig = ControllerConfig()):
         self._arm = kinova.JacoArm()
-        self._hand = kinova.JacoHand(use_pinch_site_as_tcp=True)
+        self._hand = _ServoHand(use_pinch_site_as_tcp=True)
         self._arm.attach(self._hand)
         # The thumb (finger_1) opposes two fingers: twice their torque balances the pinch, so it does not
         # push the object sideways out of the grasp.
@@ -52,7 +71,7 @@ class JacoRobot(Robot):
         self._add_wrist_camera()
         self._controller_config = controller
         self._controller: EndEffectorController | None = None
-        self._finger_target = FINGER_OPEN
+        self._home_quat = np.array([1.0, 0.0, 0.0, 0.0])
 
     def _add_wrist_camera(self) -> None:
         # In the pinch-site frame: approach +z, closing axis x. Sit 7 cm to the side (-y, where no finger
@@ -65,8 +84,8 @@ class JacoRobot(Robot):
         rot = rot.reshape(3, 3)
         cam_local, look_local = np.array([0.0, -0.075, -0.09]), np.array([0.0, 0.0, 0.06])
         up_local = np.array([0.0, -1.0, 0.0])
-        pos = site_pos + rot @ cam_local
-        xyaxes = lookat_xyaxes(pos, site_pos + rot @ look_local, up=rot @ up_local)
+        pos = site_pos + transform_points(cam_local, rot)
+        xyaxes = lookat_xyaxes(pos, site_pos + transform_points(look_local, rot), up=transform_points(up_local, rot))
         site.parent.add("camera", name="wrist", pos=pos, xyaxes=xyaxes, fovy=WRIST_CAMERA_FOVY)
 
     @property
@@ -117,19 +136,16 @@ class JacoRobot(Robot):
         data.qvel[self._finger_dofs] = 0.0
         mujoco.mj_forward(physics.model.ptr, data)
         self._controller.reset(physics.model.ptr, data)
-        self._finger_target = FINGER_OPEN
-        data.ctrl[self._finger_act] = 0.0
+        # The proprio quaternion's sign is fixed to the home orientation's hemisphere (see proprio()).
+        mujoco.mju_mat2Quat(self._home_quat, data.site_xmat[self._site])
+        data.ctrl[self._finger_act] = FINGER_OPEN
 
     def set_action(self, physics, action: np.ndarray) -> None:
-        self._controller.set_delta(physics.data.ptr, action[0:3] * MAX_DELTA_POS, action[3:6] * MAX_DELTA_ROT)
-        self._finger_target = FINGER_OPEN + (float(action[6]) + 1.0) * 0.5 * (FINGER_CLOSED - FINGER_OPEN)
-
-    def before_substep(self, physics, substep: int) -> None:
-        model, data = physics.model.ptr, physics.data.ptr
-        if substep % self._controller.config.ik_every == 0:
-            self._controller.update(model, data)
-        err = self._finger_target - data.qpos[self._finger_qpos]
-        data.ctrl[self._finger_act] = np.clip(self._controller.config.finger_gain * err, -FINGER_VMAX, FINGER_VMAX)
+        data = physics.data.ptr
+        self._controller.set_delta(data, action[0:3] * MAX_DELTA_POS, action[3:6] * MAX_DELTA_ROT)
+        self._controller.update(physics.model.ptr, data)
+        # The finger servos track the target angle inside MuJoCo for the whole control step.
+        data.ctrl[self._finger_act] = FINGER_OPEN + (float(action[6]) + 1.0) * 0.5 * (FINGER_CLOSED - FINGER_OPEN)
 
     def tcp_pose(self, physics) -> tuple[np.ndarray, np.ndarray]:
         data = physics.data.ptr
@@ -140,14 +156,19 @@ class JacoRobot(Robot):
         return self._controller
 
     def gripper_closure(self, physics) -> float:
-        q = physics.data.ptr.qpos[self._finger_qpos]
-        return float(np.clip((q.mean() - FINGER_OPEN) / (FINGER_CLOSED - FINGER_OPEN), 0.0, 1.0))
+        q0, q1, q2 = physics.data.ptr.qpos[self._finger_qpos].tolist()
+        closure = ((q0 + q1 + q2) / 3.0 - FINGER_OPEN) / (FINGER_CLOSED - FINGER_OPEN)
+        return min(1.0, max(0.0, closure))
 
     def proprio(self, physics) -> np.ndarray:
         data = physics.data.ptr
         quat = np.empty(4)
         mujoco.mju_mat2Quat(quat, data.site_xmat[self._site])
-        if quat[0] < 0:
+        # q and -q are one rotation. "w >= 0" flips the sign whenever w crosses 0, which it does all the
+        # time with the tool pointing down (w ~ 0 there). The hemisphere of the home orientation flips
+        # only 180 degrees away from home, which no task reaches: the proprio stays continuous.
+        h = self._home_quat
+        if quat[0] * h[0] + quat[1] * h[1] + quat[2] * h[2] + quat[3] * h[3] < 0:
             quat = -quat
         out = np.empty(PROPRIO_DIM, np.float32)
         out[0:3] = data.site_xpos[self._site]

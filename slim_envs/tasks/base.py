@@ -5,6 +5,8 @@ Hooks a task implements (see ``carrot_in_bowl.py`` for the pattern):
 - ``initialize_layout(self, physics, rng)``: place the task objects for this trial (after compile).
 - ``evaluate(self, physics) -> dict[str, bool]``: the task's named flags at this instant.
 - ``task_privileged(self, physics) -> dict``: extra privileged facts for experts (optional).
+- ``check_substeps(self, physics)``: a check that must run inside the control step (optional; wipe_board
+  erases marks every ``SUBSTEP_CHECK_EVERY`` physics substeps).
 
 The base class latches milestones (a milestone counts once it was verified at any step), derives the
 score (furthest milestone), terminates on full completion, and provides the privileged observation
@@ -18,8 +20,10 @@ import hashlib
 import mujoco
 import numpy as np
 from dm_control import composer
+from dm_control.rl import control
 from dm_env import specs
 
+from slim_envs.numerics import row_norms, transform_points
 from slim_envs import protocol
 from slim_envs.arena import TableArena
 from slim_envs.robot.jaco import JacoRobot
@@ -27,6 +31,9 @@ from slim_envs.spec import ACTION_DIM, CONTROL_DT
 
 PHYSICS_TIMESTEP = 0.0025   # s; 20 substeps per 20 Hz control step (hand contacts use solref 0.01 = 4 steps)
 N_SUBSTEPS = int(round(CONTROL_DT / PHYSICS_TIMESTEP))
+# MuJoCo's warnings that mean the state is no longer physical (dm_control's PhysicsError conditions).
+_DIVERGENCE_WARNINGS = np.array([int(mujoco.mjtWarning.mjWARN_BADQACC), int(mujoco.mjtWarning.mjWARN_BADQVEL),
+                                 int(mujoco.mjtWarning.mjWARN_BADQPOS)])
 
 
 @dataclasses.dataclass(frozen=True)
@@ -48,6 +55,8 @@ class TableTask(composer.Task):
     """A tabletop task with the Jaco robot, a fixed trial seed and latched milestones."""
 
     INFO: TaskInfo
+    #: physics substeps between calls of ``check_substeps`` (None: the task has no in-step check)
+    SUBSTEP_CHECK_EVERY: int | None = None
 
     def __init__(self, *, trial: int = 0, condition=None, demo: bool = False, split: str = "test"):
         from slim_envs.conditions import get_condition   # local: conditions import task helpers
@@ -81,6 +90,9 @@ class TableTask(composer.Task):
 
     def task_privileged(self, physics) -> dict[str, np.ndarray]:
         return {}
+
+    def check_substeps(self, physics) -> None:
+        """Called every ``SUBSTEP_CHECK_EVERY`` substeps inside a control step, positions up to date."""
 
     # ----------------------------------------------------------------- configuration
     def _physics_options(self) -> None:
@@ -140,7 +152,7 @@ class TableTask(composer.Task):
             else:
                 center, half = model.geom_aabb[g][:3], model.geom_aabb[g][3:]
                 local = center + np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * half
-            points.append(local @ rot.T + model.geom_pos[g])
+            points.append(transform_points(local, rot, model.geom_pos[g]))
         return np.concatenate(points) if points else np.zeros((1, 3))
 
     def rest_height(self, physics, entity) -> float:
@@ -149,13 +161,13 @@ class TableTask(composer.Task):
 
     def footprint(self, physics, entity) -> float:
         """Horizontal radius of an entity's collision geometry around its origin."""
-        return float(np.linalg.norm(self.collision_points(physics, entity)[:, :2], axis=1).max())
+        return float(row_norms(self.collision_points(physics, entity)[:, :2]).max())
 
     def world_outline(self, physics, entity) -> np.ndarray:
         """(N, 2) world-frame xy of the entity's collision points at its current pose (for keep-outs)."""
         body = int(physics.bind(self._frames[id(entity)]).element_id)
         data = physics.data.ptr
-        pts = self.collision_points(physics, entity) @ data.xmat[body].reshape(3, 3).T + data.xpos[body]
+        pts = transform_points(self.collision_points(physics, entity), data.xmat[body], data.xpos[body])
         return pts[:, :2]
 
     @property
@@ -215,11 +227,27 @@ class TableTask(composer.Task):
 
     def before_step(self, physics, action, random_state):
         self.robot.set_action(physics, action)
-        self._substep = 0
 
-    def before_substep(self, physics, action, random_state):
-        self.robot.before_substep(physics, self._substep)
-        self._substep += 1
+    def advance(self, physics) -> None:
+        """Integrate one control step: N_SUBSTEPS physics steps inside MuJoCo, with the actuator commands
+        that ``before_step`` set. ``mj_step2`` first and ``mj_step1`` last (dm_control's split) leave
+        positions, contacts and velocities consistent with the new state for ``evaluate`` and the
+        observation. Raises ``dm_control.rl.control.PhysicsError`` when MuJoCo flags a divergence."""
+        model, data = physics.model.ptr, physics.data.ptr
+        every = self.SUBSTEP_CHECK_EVERY or N_SUBSTEPS
+        warnings = data.warning.number          # a view: it follows MuJoCo's counters
+        before = warnings[_DIVERGENCE_WARNINGS].copy()
+        for _ in range(N_SUBSTEPS // every):
+            mujoco.mj_step2(model, data)
+            if every > 1:
+                mujoco.mj_step(model, data, nstep=every - 1)
+            mujoco.mj_step1(model, data)
+            if self.SUBSTEP_CHECK_EVERY:
+                self.check_substeps(physics)
+        if (warnings[_DIVERGENCE_WARNINGS] > before).any():
+            names = [mujoco.mjtWarning(w).name for w, b in zip(_DIVERGENCE_WARNINGS, before) if warnings[w] > b]
+            raise control.PhysicsError(f"MuJoCo flagged {', '.join(names)} at t = {data.time:.4f} s: "
+                                       "the simulation diverged")
 
     def after_step(self, physics, random_state):
         self.steps += 1
@@ -249,7 +277,6 @@ class TableTask(composer.Task):
         self.reached: dict[str, int] = {}     # milestone -> control step at which it was verified
         self._streaks: dict[str, int] = {}
         self.last_flags: dict[str, bool] = {}
-        self._substep = 0
         self.layout_digest = ""
 
     # ----------------------------------------------------------------- observations and digests
@@ -317,8 +344,9 @@ class TableTask(composer.Task):
         n = data.ncon
         if n == 0 or len(geoms_a) == 0 or len(geoms_b) == 0:
             return 0
-        g1 = data.contact.geom1[:n]
-        g2 = data.contact.geom2[:n]
+        contact = data.contact
+        g1 = contact.geom1
+        g2 = contact.geom2
         a, b = self._geom_mask(physics, geoms_a), self._geom_mask(physics, geoms_b)
         return int(np.count_nonzero((a[g1] & b[g2]) | (a[g2] & b[g1])))
 

@@ -35,9 +35,12 @@ Success (milestones, latched over the episode; "A rests on B" is defined below):
 """
 from __future__ import annotations
 
+import math
+
 import mujoco
 import numpy as np
 
+from slim_envs.numerics import norm
 from slim_envs.props import make_prop, prop_spec
 from slim_envs.tasks.base import Milestone, TableTask, TaskInfo
 from slim_envs.tasks.layout import place_on_table, sample_separated
@@ -98,10 +101,10 @@ class BlockStack(TableTask):
         mat = np.empty(9)
         mujoco.mju_quat2Mat(mat, quat)
         # Row 2 holds each body axis's world-z component; a face is up when one of them is ~ +-1.
-        return float(np.abs(mat.reshape(3, 3)[2]).max()) > np.cos(MAX_TILT)
+        return float(np.abs(mat.reshape(3, 3)[2]).max()) > math.cos(MAX_TILT)
 
     def _at_rest(self, physics, color: str) -> bool:
-        return float(np.linalg.norm(self.object_velocity(physics, color)[:3])) < REST_SPEED
+        return float(norm(self.object_velocity(physics, color)[:3])) < REST_SPEED
 
     def rests_on(self, physics, upper: str, lower: str) -> bool:
         """Block ``upper`` rests on block ``lower`` (see the module doc); says nothing about the hand."""
@@ -111,7 +114,7 @@ class BlockStack(TableTask):
                                          self.body_geoms(physics, self.blocks[lower])) > 0
         return bool(touching and self._upright(physics, upper)
                     and abs(up_pos[2] - low_pos[2] - BLOCK_SIZE) < HEIGHT_TOLERANCE
-                    and np.linalg.norm(up_pos[:2] - low_pos[:2]) < CENTER_TOLERANCE
+                    and norm(up_pos[:2] - low_pos[:2]) < CENTER_TOLERANCE
                     and self._at_rest(physics, upper) and self._at_rest(physics, lower))
 
     def evaluate(self, physics) -> dict[str, bool]:

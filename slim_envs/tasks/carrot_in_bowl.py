@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from slim_envs.numerics import norm
 from slim_envs.props import make_prop, prop_spec
 from slim_envs.tasks.base import Milestone, TableTask, TaskInfo
 from slim_envs.tasks.layout import place_on_table, sample_separated
@@ -69,11 +70,11 @@ class CarrotInBowl(TableTask):
         grasped = (self.held_by_hand(physics, self.carrot) and not on_table
                    and carrot_pos[2] > rest_z + LIFT_HEIGHT)
         dims = self.bowl_spec.dims
-        inside = (np.linalg.norm(carrot_pos[:2] - bowl_pos[:2]) < dims["inner_radius"]
+        inside = (norm(carrot_pos[:2] - bowl_pos[:2]) < dims["inner_radius"]
                   and carrot_pos[2] < bowl_pos[2] + dims["height"])
         in_bowl = (inside and not on_table and not self.touches_hand(physics, self.carrot)
                    and self.contacts_between(physics, carrot_geoms, self.body_geoms(physics, self.bowl)) > 0
-                   and np.linalg.norm(self.object_velocity(physics, "carrot")[:3]) < REST_SPEED)
+                   and norm(self.object_velocity(physics, "carrot")[:3]) < REST_SPEED)
         return {"carrot_grasped": bool(grasped), "carrot_in_bowl": bool(in_bowl)}
 
     def task_privileged(self, physics) -> dict[str, np.ndarray]:

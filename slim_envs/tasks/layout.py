@@ -1,7 +1,11 @@
 """Helpers for per-episode object placement (always from an explicit generator)."""
 from __future__ import annotations
 
+import math
+
 import numpy as np
+
+from slim_envs.numerics import norm
 
 MAX_TRIES = 1000
 
@@ -17,15 +21,15 @@ def sample_separated(rng: np.random.Generator, n: int, low, high, min_dist: floa
     low, high = np.asarray(low, float), np.asarray(high, float)
     for _ in range(MAX_TRIES):
         pts = [rng.uniform(low, high) for _ in range(n)]
-        ok = all(np.linalg.norm(pts[i] - pts[j]) >= min_dist for i in range(n) for j in range(i))
-        ok = ok and all(np.linalg.norm(p - np.asarray(c)[:2]) >= r for p in pts for c, r in avoid)
+        ok = all(norm(pts[i] - pts[j]) >= min_dist for i in range(n) for j in range(i))
+        ok = ok and all(norm(p - np.asarray(c)[:2]) >= r for p in pts for c, r in avoid)
         if ok:
             return pts
     raise PlacementError(f"could not place {n} objects {min_dist} m apart in {low}..{high} after {MAX_TRIES} tries")
 
 
 def yaw_quat(yaw: float) -> np.ndarray:
-    return np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
+    return np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
 
 
 def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -23,10 +23,13 @@ Success (milestones, latched over the episode):
 """
 from __future__ import annotations
 
+import math
+
 import itertools
 
 import numpy as np
 
+from slim_envs.numerics import norm
 from slim_envs.props import make_prop, prop_spec
 from slim_envs.tasks.base import Milestone, TableTask, TaskInfo
 from slim_envs.tasks.layout import place_on_table, sample_separated
@@ -93,14 +96,14 @@ class PlateStack(TableTask):
 
     # ----------------------------------------------------------------- milestone geometry
     def _upright(self, quat: np.ndarray) -> bool:
-        return bool(up_axis(quat)[2] > np.cos(TILT_TOLERANCE))
+        return bool(up_axis(quat)[2] > math.cos(TILT_TOLERANCE))
 
     def nested(self, physics, upper: str, lower: str) -> bool:
         """``upper`` sits in ``lower``'s rim as the plates stack (centred, one step up, flat, touching)."""
         up_pos, up_quat = self.object_pose(physics, upper)
         low_pos, low_quat = self.object_pose(physics, lower)
         rise = up_pos[2] - low_pos[2]
-        return bool(np.linalg.norm(up_pos[:2] - low_pos[:2]) < CENTRE_TOLERANCE
+        return bool(norm(up_pos[:2] - low_pos[:2]) < CENTRE_TOLERANCE
                     and abs(rise - self.plate_spec.dims["nest_offset"]) < HEIGHT_TOLERANCE
                     and self._upright(up_quat) and self._upright(low_quat)
                     and self.contacts_between(physics, self.body_geoms(physics, self.plates[upper]),
@@ -115,7 +118,7 @@ class PlateStack(TableTask):
     def settled(self, physics, name: str) -> bool:
         """Released and at rest."""
         return bool(not self.touches_hand(physics, self.plates[name])
-                    and np.linalg.norm(self.object_velocity(physics, name)[:3]) < REST_SPEED)
+                    and norm(self.object_velocity(physics, name)[:3]) < REST_SPEED)
 
     def tallest_stack(self, physics) -> int:
         """Plates in the tallest released, resting stack standing on the table (1: none nested on another,

@@ -26,9 +26,12 @@ Success (milestones, latched over the episode):
 """
 from __future__ import annotations
 
+import math
+
 import mujoco
 import numpy as np
 
+from slim_envs.numerics import norm, transform_points
 from slim_envs.props import make_prop, prop_spec
 from slim_envs.tasks.base import Milestone, TableTask, TaskInfo
 from slim_envs.tasks.layout import PlacementError, place_on_table, sample_separated
@@ -92,7 +95,7 @@ class ToastToPlate(TableTask):
         shift = rng.uniform(-SLOT_SHIFT, SLOT_SHIFT)
         place_on_table(physics, self, "toaster", toaster_xy, yaw=toaster_yaw)
         # The slice stands in the slot with its width along the slot (toaster +x) and its bottom on the floor.
-        slot_dir = np.array([np.cos(toaster_yaw), np.sin(toaster_yaw)])
+        slot_dir = np.array([math.cos(toaster_yaw), math.sin(toaster_yaw)])
         floor_z = self.toaster_spec.sites["slot_floor"][2]
         place_on_table(physics, self, "toast", toaster_xy + shift * slot_dir, yaw=toaster_yaw,
                        z=floor_z + self.toast_spec.dims["height"] / 2 + SETTLE_GAP)
@@ -104,7 +107,7 @@ class ToastToPlate(TableTask):
         pos, quat = self.object_pose(physics, "toast")
         rot = np.empty(9)
         mujoco.mju_quat2Mat(rot, quat)
-        return float((self._toast_points(physics) @ rot.reshape(3, 3).T)[:, 2].min() + pos[2])
+        return float(transform_points(self._toast_points(physics), rot)[:, 2].min() + pos[2])
 
     def _toast_points(self, physics) -> np.ndarray:
         """The toast's collision points in its own frame (fixed by the model: computed once)."""
@@ -126,7 +129,7 @@ class ToastToPlate(TableTask):
         out_of_slot = self.toast_lowest_z(physics) > self.toaster_top_z(physics)
         grasped = self.held_by_hand(physics, self.toast) and not on_table and not in_toaster and out_of_slot
         vel = self.object_velocity(physics, "toast")
-        at_rest = np.linalg.norm(vel[:3]) < REST_SPEED and np.linalg.norm(vel[3:]) < REST_SPIN
+        at_rest = norm(vel[:3]) < REST_SPEED and norm(vel[3:]) < REST_SPIN
         touching_plate = self.contacts_between(physics, toast, plate)
         touching_anything = self._contacts_of(physics, toast)
         on_plate = touching_plate > 0 and touching_anything == touching_plate and at_rest

@@ -31,9 +31,11 @@ unerased mark is, ``board_surface_z`` (1,), ``board_face_half`` (2,), ``felt_hal
 """
 from __future__ import annotations
 
+
 import mujoco
 import numpy as np
 
+from slim_envs.numerics import inverse_transform_points, rotate2, row_norms
 from slim_envs.props import make_prop, prop_spec
 from slim_envs.tasks.base import Milestone, TableTask, TaskInfo
 from slim_envs.tasks.layout import place_on_table, yaw_quat
@@ -71,6 +73,12 @@ LIFT_HEIGHT = 0.02
 HANDLE_FRICTION = (1.5, 0.03, 0.0001)   # sliding, torsional (m), rolling: the handle must not pivot in a pinch
 FELT_FRICTION = (0.4, 0.005, 0.0001)    # felt on a whiteboard slides (it wins the contact by priority)
 FELT_PRIORITY = 1
+# Felt against the hand: the felt's soft board contact (solref 0.02, 2; it wins by priority) let the
+# fingertips sink 8 mm into it. Explicit contact pairs give felt-hand contacts the hand's stiffness and a
+# grasp's friction, while felt-board keeps its soft, sliding contact.
+FELT_HAND_SOLREF = (0.01, 1.0)
+FELT_HAND_SOLIMP = (0.95, 0.99, 0.001, 0.5, 2.0)
+FELT_HAND_FRICTION = (1.5, 1.5, 0.03, 0.0001, 0.0001)    # pair friction has 5 entries (condim 4 uses 3)
 
 
 class WipeBoard(TableTask):
@@ -81,6 +89,7 @@ class WipeBoard(TableTask):
         horizon=400,
         milestones=(Milestone("eraser_grasped", 0.5), Milestone("board_wiped", 1.0)),
     )
+    SUBSTEP_CHECK_EVERY = ERASE_CHECK_SUBSTEPS
 
     def build_scene(self) -> None:
         self.board_spec = prop_spec("whiteboard")
@@ -92,6 +101,9 @@ class WipeBoard(TableTask):
         felt.friction, felt.priority = FELT_FRICTION, FELT_PRIORITY
         handle.friction = HANDLE_FRICTION
         self._felt_geom_el = felt
+        for geom in self.robot.hand.mjcf_model.find_all("geom"):
+            self.arena.mjcf_model.contact.add("pair", geom1=felt, geom2=geom, condim=4, solref=FELT_HAND_SOLREF,
+                                              solimp=FELT_HAND_SOLIMP, friction=FELT_HAND_FRICTION)
         self._cell_xy = self._grid_cells()
         surface_z = self.board_spec.dims["surface_z"]
         self._cell_geom_els = [
@@ -117,7 +129,6 @@ class WipeBoard(TableTask):
         self._board_body = int(physics.bind(self._frames[id(self.board)]).element_id)
         self._cell_geoms = np.array([int(physics.bind(g).element_id) for g in self._cell_geom_els])
         self._felt_geom = np.array([int(physics.bind(self._felt_geom_el).element_id)])
-        self._substeps_since_check = 0
 
     # ------------------------------------------------------------------ per episode
     def initialize_layout(self, physics, rng: np.random.Generator) -> None:
@@ -131,11 +142,9 @@ class WipeBoard(TableTask):
 
         side = rng.choice((-1.0, 1.0))
         local = np.array([side * rng.uniform(*ERASER_X_RANGE), rng.uniform(*ERASER_Y_RANGE)])
-        c, s = np.cos(board_yaw), np.sin(board_yaw)
-        eraser_xy = board_xy + np.array([[c, -s], [s, c]]) @ local
+        eraser_xy = board_xy + rotate2(local, board_yaw)
         # The eraser's origin is its felt face: it rests at z = 0 (+1 mm so it settles, not pops).
         place_on_table(physics, self, "eraser", eraser_xy, yaw=rng.uniform(0.0, np.pi), z=0.001)
-        self._substeps_since_check = 0
 
     def _draw_marks(self, model, rng: np.random.Generator) -> None:
         """Pick the marked cells (strokes in a random region) and show them; every other cell is hidden."""
@@ -150,7 +159,7 @@ class WipeBoard(TableTask):
                 ends = rng.uniform(lo, hi, size=(3, 2))       # start, control point, end
                 t = np.linspace(0.0, 1.0, STROKE_SAMPLES)[:, None]
                 curve = (1 - t) ** 2 * ends[0] + 2 * (1 - t) * t * ends[1] + t ** 2 * ends[2]
-                dist = np.linalg.norm(self._cell_xy[:, None, :] - curve[None], axis=2).min(axis=1)
+                dist = row_norms(self._cell_xy[:, None, :] - curve[None]).min(axis=1)
                 colour_of[dist < STROKE_HALF_WIDTH] = rng.integers(len(MARKER_COLORS))
             marked = colour_of >= 0
             if marked.sum() >= MIN_MARK_CELLS:
@@ -165,12 +174,8 @@ class WipeBoard(TableTask):
         model.geom_rgba[self._cell_geoms] = rgba
 
     # ------------------------------------------------------------------ erasing
-    def after_substep(self, physics, random_state):
-        super().after_substep(physics, random_state)
-        self._substeps_since_check += 1
-        if self._substeps_since_check >= ERASE_CHECK_SUBSTEPS:
-            self._substeps_since_check = 0
-            self.erase_under_felt(physics)
+    def check_substeps(self, physics) -> None:
+        self.erase_under_felt(physics)
 
     def felt_on_board(self, physics) -> bool:
         return self.contacts_between(physics, self._felt_geom, self.body_geoms(physics, self.board)) > 0
@@ -189,7 +194,7 @@ class WipeBoard(TableTask):
         mujoco.mju_quat2Mat(rot, felt_quat)
         # Cell centres on the face (geom_xpos is the box centre, half a thickness above the face).
         points = data.geom_xpos[self._cell_geoms[remaining]] - CELL_THICKNESS / 2 * data.xmat[self._board_body].reshape(3, 3)[:, 2]
-        local = (points - felt_pos) @ rot.reshape(3, 3)                 # rows: cell positions in the felt frame
+        local = inverse_transform_points(points - felt_pos, rot)                # rows: cell positions in the felt frame
         under = ((np.abs(local[:, 0]) <= half[0]) & (np.abs(local[:, 1]) <= half[1])
                  & (local[:, 2] >= -FELT_CONTACT_TOL))
         hit = remaining[under]
