@@ -1,4 +1,4 @@
-"""Fixed facts of the observation and action interface (protocol version 1).
+"""Fixed facts of the observation and action interface (protocol version 2).
 
 Action, float32 (7,) in [-1, 1] (values outside are clipped; NaN/inf or another shape is an error):
   [0:3] end-effector delta position in the world frame, scaled by MAX_DELTA_POS metres per control step
@@ -24,7 +24,11 @@ MAX_DELTA_ROT = 0.15            # radians per control step at |action| = 1 (3 ra
 # Proprioception: (name, start, stop). The end-effector is the hand's pinch site (tool centre point).
 PROPRIO_LAYOUT = (
     ("ee_pos", 0, 3),           # metres, world frame
-    ("ee_quat", 3, 7),          # unit quaternion (w, x, y, z), world frame, sign fixed so w >= 0
+    # Unit quaternion (w, x, y, z), world frame. q and -q are one rotation; the sign is fixed to the
+    # hemisphere of the home orientation (q . q_home >= 0), which flips only 180 degrees away from home,
+    # so the value is continuous over every task (w >= 0 flipped it whenever w crossed 0, i.e. all the
+    # time with the tool pointing down).
+    ("ee_quat", 3, 7),
     ("gripper", 7, 8),          # 0 open ... 1 closed (mean finger closure)
     ("arm_qpos", 8, 14),        # the 6 arm joint angles, radians
     ("finger_qpos", 14, 17),    # the 3 finger joint angles, radians

@@ -164,3 +164,25 @@ def test_the_default_database_is_the_ignored_file_at_the_repository_top(monkeypa
     assert default_url().endswith("/leaderboard/leaderboard.sqlite") and default_url().startswith("sqlite:///")
     monkeypatch.setenv(DB_ENV, "sqlite:///elsewhere.sqlite")
     assert default_url() == "sqlite:///elsewhere.sqlite"
+
+
+
+def test_an_entry_of_an_older_protocol_is_listed_apart_and_does_not_block_the_references(tmp_path):
+    """A board made by an older slim-envs keeps its rows and shows them apart with the reason; seeding
+    looks for entries of the current protocol, not for any entry."""
+    from slim_envs.leaderboard.references import reference_dirs, seed_references
+    from slim_envs.leaderboard.schema import submissions
+    engine = open_db(f"sqlite:///{tmp_path / 'old.sqlite'}")
+    try:
+        assert seed_references(engine) == len(reference_dirs())
+        assert seed_references(engine) == 0                      # current entries: nothing to seed
+        with engine.begin() as conn:
+            conn.execute(sa.update(submissions).values(protocol_version=1))
+        old = list_entries(engine)
+        assert old and all(not e.ranked for e in old)
+        assert all(any("protocol version 1: its episodes are not comparable" in d for d in e.deviations) for e in old)
+        # No current entry now, so seeding runs again; the old rows hold the same content, so each
+        # reference is refused as a duplicate and nothing is stored twice.
+        assert seed_references(engine) == 0 and len(list_entries(engine)) == len(old)
+    finally:
+        engine.dispose()

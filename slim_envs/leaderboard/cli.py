@@ -135,7 +135,13 @@ def add_leaderboard_parser(subparsers) -> None:
     s.add_argument("b", help="entry id or unique name")
     s.set_defaults(func=cmd_compare)
 
-    s = sub.add_parser("verify", help="replay an entry's action logs and report mismatching episodes")
+    s = sub.add_parser("verify", help="replay an entry's action logs: identical / same outcome / diverged, "
+                                      "with the likely cause",
+                       description="Replays every episode of an entry from its action logs. Verdicts: "
+                                   "'identical' (every bit), 'same outcome' (scores, milestones and steps equal, "
+                                   "final positions within 1e-3; exit 0) or 'diverged' (exit 1); a report that "
+                                   "is not identical names the likely cause (source, package versions, assets "
+                                   "or only the machine).")
     s.add_argument("id", help="entry id or unique name")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=cmd_verify)

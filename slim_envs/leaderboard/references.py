@@ -1,7 +1,8 @@
 """Reference entries committed under ``leaderboard/submissions/<name>/results.json``.
 
 A fresh clone has no database (it is git-ignored), so the default board seeds itself with these entries
-the first time it is opened empty; they go through the same validation as any submission.
+the first time it is opened with no entry of the current protocol version (empty, or made by an older
+slim-envs); they go through the same validation as any submission.
 """
 from __future__ import annotations
 
@@ -18,12 +19,15 @@ def reference_dirs() -> list[Path]:
 
 
 def seed_references(engine: sa.Engine) -> int:
-    """Insert every committed reference entry into an empty board; returns how many were stored."""
+    """Insert every committed reference entry into a board that holds no entry of the current protocol
+    version; returns how many were stored."""
+    from slim_envs import protocol
     from slim_envs.leaderboard.schema import submissions
     from slim_envs.leaderboard.storage import DuplicateSubmission, insert_submission
     from slim_envs.leaderboard.validate import load_results, validate_results
     with engine.connect() as conn:
-        if conn.execute(sa.select(sa.func.count()).select_from(submissions)).scalar():
+        if conn.execute(sa.select(sa.func.count()).select_from(submissions).where(
+                submissions.c.protocol_version == protocol.PROTOCOL_VERSION)).scalar():
             return 0
     stored = 0
     for folder in reference_dirs():

@@ -9,6 +9,7 @@ import json
 import sqlalchemy as sa
 from sqlalchemy.exc import IntegrityError
 
+from slim_envs import protocol
 from slim_envs.leaderboard import action_logs as logs_io
 from slim_envs.leaderboard.db import with_retry
 from slim_envs.leaderboard.grid import Grid
@@ -42,11 +43,12 @@ class Entry:
     scores: dict            # {(task, condition, trial): score}
     errored: int
     verified: bool | None   # the latest verify: True (replayed exactly), False (mismatch), None (never)
+    protocol_version: int = protocol.PROTOCOL_VERSION
 
     @property
     def ranked(self) -> bool:
-        """On the ranked board: the whole protocol, on the current assets."""
-        return not self.partial and self.assets_match
+        """On the ranked board: the whole protocol of the current version, on the current assets."""
+        return not self.partial and self.assets_match and self.protocol_version == protocol.PROTOCOL_VERSION
 
 
 def _now() -> str:
@@ -126,9 +128,14 @@ def insert_submission(engine, sub: Submission, *, name: str, notes: str = "", mo
 
 
 def _entry(row, scores: dict, errored: int, verified) -> Entry:
+    deviations = json.loads(row.deviations)
+    if row.protocol_version != protocol.PROTOCOL_VERSION:   # stored by an older slim-envs
+        deviations.append(f"protocol version {row.protocol_version}: its episodes are not comparable with "
+                          f"version {protocol.PROTOCOL_VERSION}'s")
     return Entry(id=row.id, name=row.name, notes=row.notes, policy_spec=row.policy_spec,
                  uses_privileged=bool(row.uses_privileged), partial=bool(row.partial),
-                 assets_match=bool(row.assets_match), deviations=json.loads(row.deviations),
+                 assets_match=bool(row.assets_match), deviations=deviations,
+                 protocol_version=int(row.protocol_version),
                  grid=Grid(tuple(json.loads(row.grid_tasks)), tuple(json.loads(row.grid_conditions)),
                            row.grid_trials),
                  model_size_m=row.model_size_m, latency_ms=row.latency_ms, submitted_at=row.submitted_at,
