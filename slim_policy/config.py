@@ -16,11 +16,21 @@ from typing import Any, Mapping
 # Objectives the trunk knows; each has its own learned condition embedding and attention mask.
 OBJECTIVES = ("policy", "idm", "fdm")
 TAU_SAMPLERS = ("uniform", "beta")
+# Visual encoders (built through slim_policy.encoders): the paper's DINOv2-shaped ViT, or a small
+# ResNet-style conv net for from-scratch training on small data (slim_policy.conv_encoder).
+VISION_KINDS = ("vit", "conv")
 
 
 @dataclass(frozen=True)
 class VisionConfig:
-    """A DINOv2-style ViT (pre-norm blocks with LayerScale) returning dense patch tokens per view."""
+    """The visual encoder, returning dense patch tokens per view.
+
+    ``kind="vit"``: a DINOv2-style ViT (pre-norm blocks with LayerScale); ``patch_size`` is its patch side.
+    ``kind="conv"``: slim_policy.conv_encoder; ``patch_size`` is its total stride (a power of 2), ``width``
+    the channels of its last stage, ``depth`` the residual blocks per stage, ``norm_groups`` its GroupNorm
+    groups; the ViT-only fields (heads, mlp_ratio, pos_grid, registers, LayerScale) are unused.
+    Either way a view gives ``patches_per_view`` tokens of width ``width``.
+    """
 
     image_size: int = 224          # every view is resized to image_size x image_size before the encoder
     patch_size: int = 14
@@ -35,6 +45,8 @@ class VisionConfig:
     layerscale_init: float = 1e-5
     norm_eps: float = 1e-6
     num_views: int = 2             # workspace + wrist
+    kind: str = "vit"              # one of VISION_KINDS
+    norm_groups: int = 8           # conv only: GroupNorm groups (reduced to a divisor of the channels)
 
     @property
     def grid(self) -> int:
@@ -92,9 +104,13 @@ class SlimConfig:
 
     def __post_init__(self) -> None:
         v, t = self.vision, self.trunk
+        if v.kind not in VISION_KINDS:
+            raise ValueError(f"vision.kind {v.kind!r} is not one of {VISION_KINDS}")
+        if v.kind == "conv" and (v.patch_size < 2 or v.patch_size & (v.patch_size - 1)):
+            raise ValueError(f"a conv encoder's patch_size is its total stride: a power of 2 >= 2, got {v.patch_size}")
         if v.image_size % v.patch_size:
             raise ValueError(f"image_size {v.image_size} is not a multiple of patch_size {v.patch_size}")
-        if v.width % v.heads or t.width % t.heads:
+        if (v.kind == "vit" and v.width % v.heads) or t.width % t.heads:
             raise ValueError("vision and trunk widths must be divisible by their head counts")
         if self.obs_len > self.max_obs_positions:
             raise ValueError(f"observation stream has {self.obs_len} tokens but max_obs_positions is "
@@ -154,6 +170,22 @@ TINY = _register(SlimConfig(
 ))
 
 
+# Learns inside one working session of the 2-core development CPU (see slim_policy.train.config's ``cpu``
+# recipe and benchmarks/bench_train.py for the measurements): a from-scratch conv encoder (locality prior;
+# a 2-block ViT at 64 px left the policy leaning on proprio), total stride 8, so 80-px views give a 10 x 10
+# grid = 100 tokens per view; the tiny preset's d=128 2-block trunk and MiniLM language encoder.
+CPU = _register(SlimConfig(
+    name="cpu",
+    vision=VisionConfig(kind="conv", image_size=80, patch_size=8, width=128, depth=1, heads=1, pos_grid=1,
+                        norm_groups=8),
+    language=LanguageConfig(encoder="all-minilm-l6-v2", dim=384, max_tokens=16),
+    trunk=TrunkConfig(width=128, depth=2, heads=4),
+    num_action_registers=2,
+    max_obs_positions=1 + 2 * 2 * 100,
+    head_hidden=256,
+))
+
+
 def preset_names() -> tuple[str, ...]:
     return tuple(_PRESETS)
 
@@ -169,9 +201,16 @@ def config_to_dict(config: SlimConfig) -> dict[str, Any]:
     return dataclasses.asdict(config)
 
 
+# Fields added after checkpoints were first written, with the value every older checkpoint implies (a
+# checkpoint written before ``vision.kind`` existed holds a ViT). Only these may be absent; any other
+# missing field is still an error.
+_ADDED_LATER: dict[type, dict[str, Any]] = {VisionConfig: {"kind": "vit", "norm_groups": 8}}
+
+
 def _build(cls: type, data: Mapping[str, Any], where: str) -> Any:
     if not isinstance(data, Mapping):
         raise ValueError(f"{where}: expected an object, got {type(data).__name__}")
+    data = {**_ADDED_LATER.get(cls, {}), **data}
     fields = {f.name: f for f in dataclasses.fields(cls)}
     unknown = sorted(set(data) - set(fields))
     if unknown:

@@ -11,11 +11,10 @@ import copy
 import torch
 from torch import nn
 
-from slim_policy.vision import VisionTransformer
 
 
 class EmaEncoder(nn.Module):
-    def __init__(self, online: VisionTransformer, momentum: float):
+    def __init__(self, online: nn.Module, momentum: float):
         super().__init__()
         if not 0.0 <= momentum <= 1.0:
             raise ValueError(f"EMA momentum must be in [0, 1], got {momentum}")
@@ -27,7 +26,7 @@ class EmaEncoder(nn.Module):
         return super().train(False)      # the target is always in eval mode
 
     @torch.no_grad()
-    def update(self, online: VisionTransformer) -> None:
+    def update(self, online: nn.Module) -> None:
         """target <- m * target + (1 - m) * online, parameter by parameter (buffers copied)."""
         for tgt, src in zip(self.encoder.parameters(), online.parameters(), strict=True):
             tgt.lerp_(src.detach().to(tgt.dtype), 1.0 - self.momentum)

@@ -20,7 +20,7 @@ from torch import nn
 
 from slim_policy.config import OBJECTIVES, SlimConfig
 from slim_policy.trunk import ObsCache, Trunk
-from slim_policy.vision import VisionTransformer
+from slim_policy.encoders import build_vision_encoder
 from slim_policy.vision_weights import load_vision_weights
 
 MAX_PERIOD = 10000.0   # longest sinusoid period of the time embedding (the transformer convention)
@@ -68,7 +68,7 @@ class SlimModel(nn.Module):
         super().__init__()
         self.cfg = cfg
         d, dv = cfg.trunk.width, cfg.vision.width
-        self.vision = VisionTransformer(cfg.vision)
+        self.vision = build_vision_encoder(cfg.vision)    # the seam: ViT or conv, by cfg.vision.kind
         # -- observation-stream interface --
         self.obs_proj = nn.Linear(dv, d)                    # shared by Z_t and (IDM) Z_{t+H}
         self.proprio_proj = nn.Linear(cfg.proprio_dim, d)
@@ -192,6 +192,9 @@ def build_model(cfg: SlimConfig, device: str | torch.device = "cpu", dtype: torc
                 seed: int = 0, vision_weights: str | None = None) -> SlimModel:
     """Allocate the parameters once, directly in `dtype` on `device`, initialise them from `seed`, and
     optionally load a real DINOv2 checkpoint into the visual encoder."""
+    if vision_weights is not None and cfg.vision.kind != "vit":
+        raise ValueError(f"vision weights are DINOv2 ViT state dicts; preset {cfg.name!r} has a "
+                         f"{cfg.vision.kind!r} encoder")
     with torch.device("meta"):
         model = SlimModel(cfg)
     model = model.to(dtype=dtype).to_empty(device=device)

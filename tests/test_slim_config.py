@@ -21,7 +21,7 @@ def test_duplicate_preset_name_is_refused():
 
 
 def test_unknown_preset_lists_valid_names():
-    with pytest.raises(ValueError, match=r"unknown SLIM preset 'huge'; valid presets: paper, tiny"):
+    with pytest.raises(ValueError, match=r"unknown SLIM preset 'huge'; valid presets: paper, tiny, cpu"):
         C.get_config("huge")
 
 
@@ -32,7 +32,7 @@ def test_paper_token_counts():
     assert cfg.obs_len == 1025 and cfg.act_len == 4 + 8
 
 
-@pytest.mark.parametrize("name", ["paper", "tiny"])
+@pytest.mark.parametrize("name", ["paper", "tiny", "cpu"])
 def test_json_round_trip(name):
     cfg = C.get_config(name)
     assert C.config_from_dict(json.loads(json.dumps(C.config_to_dict(cfg)))) == cfg
@@ -54,3 +54,24 @@ def test_validation_catches_inconsistent_sizes():
         dataclasses.replace(C.get_config("tiny"), vision=C.VisionConfig(image_size=65, patch_size=8))
     with pytest.raises(ValueError, match="tau_sampler"):
         dataclasses.replace(C.get_config("tiny"), tau_sampler="lognormal")
+
+
+def test_conv_preset_token_counts_follow_the_grid():
+    cfg = C.get_config("cpu")
+    assert cfg.vision.kind == "conv" and cfg.vision.grid == cfg.vision.image_size // cfg.vision.patch_size
+    assert cfg.num_current_tokens == 2 * cfg.vision.grid ** 2 and cfg.obs_len == 1 + 2 * cfg.num_current_tokens
+    with pytest.raises(ValueError, match="power of 2"):
+        dataclasses.replace(cfg, vision=dataclasses.replace(cfg.vision, patch_size=12, image_size=96))
+    with pytest.raises(ValueError, match="vision.kind"):
+        dataclasses.replace(cfg, vision=dataclasses.replace(cfg.vision, kind="resnet"))
+
+
+def test_checkpoints_written_before_vision_kind_load_as_vit():
+    # A config dict as written before `kind`/`norm_groups` existed: still strict about anything else.
+    data = C.config_to_dict(C.get_config("tiny"))
+    for added in ("kind", "norm_groups"):
+        del data["vision"][added]
+    assert C.config_from_dict(data) == C.get_config("tiny")
+    del data["vision"]["depth"]
+    with pytest.raises(ValueError, match=r"config.vision: missing field\(s\) \['depth'\]"):
+        C.config_from_dict(data)
