@@ -69,7 +69,7 @@ def test_run_directories(runs):
     assert json.loads((c2 / "norm_stats.json").read_text()) == stats
     lines = [json.loads(x) for x in (s2 / "metrics.jsonl").read_text().splitlines()]
     assert [m["step"] for m in lines] == [1, 2, 3] and "policy" in lines[0] and "diagnostics" not in lines[0]
-    assert set(lines[0]["lr"]) == {f"{c}/{d}" for c in ("action", "vision", "rest") for d in ("decay", "no_decay")}
+    assert set(lines[0]["lr"]) == {f"{c}/{d}" for c in ("action", "vision") for d in ("decay", "no_decay")}
 
 
 def test_stage2_starts_from_stage1_weights(runs):

@@ -45,14 +45,20 @@ def test_paper_groups_and_optimizer_recipe():
     seen = [id(p) for g in groups for p in g["params"]]
     assert len(seen) == len(set(seen)) == sum(1 for p in model.parameters())          # each exactly once
     lr = {g["name"]: g["base_lr"] for g in groups}
-    assert lr["action/decay"] == 1e-4 and lr["vision/decay"] == 1e-5 and lr["rest/decay"] == 2.5e-5
+    assert lr["action/decay"] == 1e-4 and lr["vision/decay"] == 1e-5 and cfg.lr_rest == 2.5e-5
+    # The paper's appendix: the action model (trunk 377.96M + interfaces 7.60M) is 385.56M; nothing of
+    # SlimModel is left over for the 2.5e-5 group.
+    action = sum(p.numel() for g in groups if g["name"].startswith("action/") for p in g["params"])
+    assert action == pytest.approx(385.56e6, rel=1e-3)
+    assert not [g for g in groups if g["name"].startswith("rest/")]
     for g in groups:
         assert all((p.dim() >= 2) == g["name"].endswith("/decay") for p in g["params"])
         assert g["weight_decay"] == (0.01 if g["name"].endswith("/decay") else 0.0)
     assert component_of("trunk.blocks.3.act.qkv.weight") == "action"
-    assert component_of("trunk.blocks.3.obs.qkv.weight") == "rest"
+    assert component_of("trunk.blocks.3.obs.qkv.weight") == component_of("obs_pos") == "action"
     assert component_of("velocity_head.fc2.weight") == component_of("time_mlp.0.bias") == "action"
-    assert component_of("future_head.fc1.weight") == component_of("lang_proj.weight") == "rest"
+    assert component_of("future_head.fc1.weight") == component_of("lang_proj.weight") == "action"
+    assert component_of("some_new_module.weight") == "rest"
     assert component_of("vision.blocks.0.attn.qkv.weight") == "vision"
     vision = sum(p.numel() for g in groups if g["name"].startswith("vision/") for p in g["params"])
     assert vision == pytest.approx(86.58e6, rel=1e-3)

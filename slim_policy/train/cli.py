@@ -28,9 +28,22 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--batch-size", type=int, default=None, help="GLOBAL batch size (default: the preset's)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=0, help="DataLoader worker processes (do not change results)")
-    p.add_argument("--frame-cache", action="store_true",
+    p.add_argument("--frame-cache", action=argparse.BooleanOptionalAction, default=None,
                    help="decode and resize every view once and keep it in RAM at the model's image size (the "
-                        "750 benchmark demos: ~3.7 GB at 64 px); best with --workers 0 (each worker keeps its own)")
+                        "750 benchmark demos: ~3.7 GB at 64 px, ~5.8 GB at 80 px); best with --workers 0 (each "
+                        "worker keeps its own). Default: the preset's (on for cpu, off for tiny and paper)"),
+    p.add_argument("--vision-weights", default=None, metavar="FILE",
+                   help="start the ViT encoder from a DINOv2 checkpoint: the official facebookresearch state dict "
+                        "(torch.hub dinov2_vitb14, keys cls_token, pos_embed, mask_token, patch_embed.proj.*, "
+                        "blocks.N.{norm1,attn.qkv,attn.proj,ls1.gamma,norm2,mlp.fc1,mlp.fc2,ls2.gamma}.*, "
+                        "norm.*) as .pth (read with weights_only=True) or .safetensors; every key and shape "
+                        "must match the preset's encoder (paper: ViT-B/14, 37x37+1 positions)")
+    p.add_argument("--val-every", type=int, default=None, metavar="N",
+                   help="every N steps (and at the end) run the current weights on the val split (nominal, "
+                        "every task, --val-trials each; the protocol's episodes, not the test trials) and "
+                        "write val_progress.json / val_progress.png in the run directory")
+    p.add_argument("--val-trials", type=int, default=1, help="val trials per task at each --val-every (default 1)")
+    p.add_argument("--val-tasks", default=None, help="comma-separated tasks for --val-every (default: all)")
     p.add_argument("--no-ema", action="store_true", help="Stage 1 ablation: FDM target from the online encoder")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config field, e.g. vision.image_size=32 or train.stage1.warmup_steps=10 "
@@ -48,7 +61,9 @@ def options_from_args(args: argparse.Namespace) -> TrainOptions:
                         steps=args.steps, epochs=args.epochs, batch_size=args.batch_size, seed=args.seed,
                         workers=args.workers, ema=not args.no_ema, overrides=tuple(args.overrides),
                         device=args.device, keep=args.keep, lang_cache=args.lang_cache,
-                        language_path=args.language_path, plots=not args.no_plots, frame_cache=args.frame_cache)
+                        language_path=args.language_path, plots=not args.no_plots, frame_cache=args.frame_cache,
+                        vision_weights=args.vision_weights, val_every=args.val_every, val_trials=args.val_trials,
+                        val_tasks=tuple(args.val_tasks.split(",")) if args.val_tasks else None)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -28,9 +28,9 @@ class StageSchedule:
 @dataclass(frozen=True)
 class TrainConfig:
     name: str
-    lr_action: float = 1e-4       # the action stream: its trunk half, action encoder, registers, time MLP, head
+    lr_action: float = 1e-4       # "the action model": the MoT trunk + all interfaces and heads (optim.py)
     lr_vision: float = 1e-5       # the visual encoder g_psi
-    lr_rest: float = 2.5e-5       # everything else (observation stream, interfaces, language projection, FDM head)
+    lr_rest: float = 2.5e-5       # trainable parameters outside both (none in SlimModel; see optim.py)
     lr_min: float = 1e-6          # the cosine ends here, for every group
     betas: tuple[float, float] = (0.9, 0.95)
     eps: float = 1e-8
@@ -42,12 +42,17 @@ class TrainConfig:
     stage2: StageSchedule = StageSchedule(warmup_steps=5000, epochs=40)
     save_every: int = 5000        # optimiser steps between checkpoints (and one at the end)
     diag_every: int = 100         # Stage-1 collapse diagnostics every this many steps (an SVD per call)
+    frame_cache: bool = False     # default of --frame-cache (views decoded and resized once, kept in RAM)
+    shift_pad: int = 0            # random-shift augmentation in training: pad/crop by up to this many pixels
+                                  # at the model's image size (0 = off; slim_policy.train.augment)
 
     def __post_init__(self) -> None:
         if self.precision not in PRECISIONS:
             raise ValueError(f"precision {self.precision!r} is not one of {PRECISIONS}")
         if min(self.lr_action, self.lr_vision, self.lr_rest) < self.lr_min:
             raise ValueError("every peak learning rate must be >= lr_min")
+        if self.shift_pad < 0:
+            raise ValueError("shift_pad must be >= 0")
         if self.batch_size < 1 or self.save_every < 1 or self.diag_every < 1:
             raise ValueError("batch_size, save_every and diag_every must be >= 1")
 
@@ -72,9 +77,17 @@ def _register(config: TrainConfig) -> TrainConfig:
 
 PAPER = _register(TrainConfig(name="paper"))
 TINY = _register(TrainConfig(
-    name="tiny", lr_action=3e-4, lr_vision=1e-4, lr_rest=3e-4, batch_size=32,
+    name="tiny", lr_action=3e-4, lr_vision=1e-4, lr_rest=3e-4, batch_size=32, precision="fp32",
     stage1=StageSchedule(warmup_steps=100, epochs=3), stage2=StageSchedule(warmup_steps=200, epochs=40),
     save_every=500, diag_every=50,
+))
+
+
+CPU = _register(TrainConfig(
+    name="cpu", lr_action=3e-4, lr_vision=3e-4, lr_rest=3e-4, batch_size=32, precision="fp32", shift_pad=4,
+    frame_cache=True,
+    stage1=StageSchedule(warmup_steps=200, epochs=1), stage2=StageSchedule(warmup_steps=300, epochs=10),
+    save_every=500, diag_every=100,
 ))
 
 

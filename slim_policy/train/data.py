@@ -13,16 +13,15 @@ import random
 from dataclasses import dataclass
 from typing import Any, Sequence
 
-import h5py
 import numpy as np
 import torch
 
 from slim_policy.adapter import VIEWS
 from slim_policy.config import SlimConfig
-from slim_policy.demo_dataset import DemoWindowDataset
 from slim_policy.language import LanguageCache
 from slim_policy.normalize import Normalizer, NormStats
 from slim_policy.objectives import Batch
+from slim_policy.packed_dataset import PackedWindowDataset, is_pack
 from slim_policy.vision import preprocess
 
 
@@ -83,20 +82,31 @@ def to_batch(c: Collated, language: LanguageCache, image_size: int, device: torc
     )
 
 
-def build_dataset(data: str, cfg: SlimConfig, stage: int = 1, frame_cache: bool = False) -> DemoWindowDataset:
+def build_dataset(data: str, cfg: SlimConfig, stage: int = 1, frame_cache: bool = False):
     """Every demo file in ``data`` (a directory, or one file), windows of the config's horizon H. Only
     Stage 1 (the forward-dynamics target) reads the future views; Stage 2 skips decoding them.
     ``frame_cache``: keep every view decoded and resized to the model's image size in RAM (see
-    slim_policy.demo_dataset)."""
+    slim_policy.demo_dataset). ``data`` may also be a pack (slim_policy.train.pack_subset, ``.npz``): its
+    views are resized already and in RAM, and nothing of MuJoCo, HDF5 or the JPEG codec is imported, so
+    training runs where they are absent."""
     if cfg.vision.num_views != len(VIEWS):
         raise ValueError(f"the demos have {len(VIEWS)} views; the config expects {cfg.vision.num_views}")
+    if is_pack(data):
+        return PackedWindowDataset(data, cfg.horizon, cfg.vision.image_size, VIEWS, future_views=stage == 1)
+    from slim_policy.demo_dataset import DemoWindowDataset   # h5py and the frame codecs: demo files only
+
     return DemoWindowDataset(data, cfg.horizon, image_dtype="uint8", channels_first=False, views=VIEWS,
                              future_views=stage == 1, frame_size=cfg.vision.image_size if frame_cache else None)
 
 
-def norm_stats_of(dataset: DemoWindowDataset) -> NormStats:
+def norm_stats_of(dataset) -> NormStats:
     """1st/99th percentiles of every action and proprio dimension over all steps of the dataset's demos
-    (every stored step counts once; window padding does not)."""
+    (every stored step counts once; window padding does not). A pack carries the stats of its whole
+    source set, fitted when it was made."""
+    if isinstance(dataset, PackedWindowDataset):
+        return dataset.stats
+    import h5py
+
     actions, proprio = [], []
     files: dict[int, list[str]] = {}
     for k, name, *_ in dataset.demos:

@@ -13,6 +13,7 @@ step with a checkpoint (a second signal interrupts at once).
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import math
 import signal
@@ -28,7 +29,7 @@ from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader
 from tqdm import tqdm
 
-from slim_policy.checkpoint import read_config, resolve_checkpoint
+from slim_policy.checkpoint import read_config, read_stats, resolve_checkpoint
 from slim_policy.config import SlimConfig, config_to_dict
 from slim_policy.ema import EmaEncoder
 from slim_policy.flow import sample_tau
@@ -36,15 +37,19 @@ from slim_policy.language import LanguageCache, build_encoder
 from slim_policy.model import SlimModel, build_model
 from slim_policy.normalize import NormStats
 from slim_policy.objectives import Batch, stage1_loss, stage2_loss
+from slim_policy.packed_dataset import PackedLanguage, PackedWindowDataset
 from slim_policy.train import ddp
+from slim_policy.train.augment import random_shift, shift_offsets
 from slim_policy.train.config import TrainConfig
 from slim_policy.train.data import Collate, build_dataset, norm_stats_of, seed_worker, to_batch
 from slim_policy.train.diagnostics import collapse_diagnostics
 from slim_policy.train.optim import build_optimizer
-from slim_policy.train.options import TrainOptions, check_or_write_run, identity, resolve_configs
+from slim_policy.train.options import TrainOptions, check_or_write_run, frame_cache_on, identity, resolve_configs
 from slim_policy.train.plots import read_metrics, write_plots
 from slim_policy.train.sampler import GlobalBatchSampler, derive_seed
 from slim_policy.train.schedule import set_learning_rates
+from slim_policy.train.validation import (evaluate_val, plot_progress, read_progress, truncate_progress,
+                                          write_progress)
 from slim_policy.train.state import Position, latest_training_checkpoint, load_training_state, save_training_checkpoint
 
 METRICS, STATS = "metrics.jsonl", "norm_stats.json"
@@ -122,12 +127,16 @@ def load_init(model: SlimModel, directory: Path) -> None:
     model.load_state_dict(load_file(str(directory / "model.safetensors"), device=str(device)), strict=True)
 
 
-def _load_or_fit_stats(run: Path, dataset, d: ddp.Dist) -> NormStats:
-    """Computed once, on the first start, by rank 0; every later start and every rank reads the file."""
+def _load_or_fit_stats(run: Path, dataset, d: ddp.Dist, init_dir: Path | None) -> NormStats:
+    """Fixed once, on the first start, by rank 0; every later start and every rank reads the file.
+    With ``--init`` the stats are the init checkpoint's, never refitted: its weights were trained on
+    actions and proprio in that normalisation, and a refit on other data (or another subset) would shift
+    every input and target under them."""
     path = run / STATS
     if d.main and not path.is_file():
+        stats = read_stats(init_dir) if init_dir is not None else norm_stats_of(dataset)
         tmp = path.with_suffix(".tmp")
-        tmp.write_text(json.dumps(norm_stats_of(dataset).to_dict(), indent=2) + "\n")
+        tmp.write_text(json.dumps(stats.to_dict(), indent=2) + "\n")
         tmp.replace(path)
     ddp.barrier(d)
     return NormStats.from_dict(json.loads(path.read_text()))
@@ -210,7 +219,7 @@ def _prepare(opts: TrainOptions, d: ddp.Dist) -> _Session:
     batch_size = opts.batch_size or train_cfg.batch_size
     if batch_size % d.world:
         raise ValueError(f"--batch-size {batch_size} does not split evenly over {d.world} processes")
-    dataset = build_dataset(opts.data, model_cfg, opts.stage, frame_cache=opts.frame_cache)
+    dataset = build_dataset(opts.data, model_cfg, opts.stage, frame_cache=frame_cache_on(opts, train_cfg))
     per_epoch = GlobalBatchSampler.batches_per_epoch(len(dataset), batch_size)
     if per_epoch < 1:
         raise ValueError(f"{opts.data} has {len(dataset)} windows, fewer than one batch of {batch_size}")
@@ -224,10 +233,12 @@ def _prepare(opts: TrainOptions, d: ddp.Dist) -> _Session:
     ddp.barrier(d)
     if not d.main:
         check_or_write_run(run, ident, extra, write=False)
-    stats = _load_or_fit_stats(run, dataset, d)
+    stats = _load_or_fit_stats(run, dataset, d, init_dir)
 
-    model = build_model(model_cfg, device=d.device, seed=opts.seed).train()
     resumed = latest_training_checkpoint(run)
+    # DINOv2 weights only on a fresh start: on a resume the checkpoint holds the (fine-tuned) encoder.
+    model = build_model(model_cfg, device=d.device, seed=opts.seed,
+                        vision_weights=opts.vision_weights if resumed is None else None).train()
     if init_dir is not None and resumed is None:     # on a resume the checkpoint holds the weights
         load_init(model, init_dir)
     frozen = freeze_unused(model, opts.stage)
@@ -236,8 +247,9 @@ def _prepare(opts: TrainOptions, d: ddp.Dist) -> _Session:
     pos = load_training_state(resumed, model, optimizer, ema) if resumed is not None else Position()
     if d.main:
         _truncate_metrics(run / METRICS, pos.step)
-    language = LanguageCache(build_encoder(model_cfg.language, path=opts.language_path, device="cpu"),
-                             model_cfg.language.max_tokens, cache_dir=opts.lang_cache)
+        truncate_progress(run, pos.step)
+    language = LanguageCache(_language_encoder(dataset, model_cfg, opts), model_cfg.language.max_tokens,
+                             cache_dir=opts.lang_cache)
     objective = StageObjective(model, opts.stage)
     net = (DistributedDataParallel(objective, device_ids=[d.device.index] if d.device.type == "cuda" else None)
            if d.enabled else objective)
@@ -245,6 +257,16 @@ def _prepare(opts: TrainOptions, d: ddp.Dist) -> _Session:
             "init": str(init_dir) if init_dir else None, "ema": ema is not None, "frozen": frozen}
     return _Session(opts, d, model_cfg, train_cfg, run, dataset, batch_size, per_epoch, total, stats, model, ema,
                     optimizer, net, language, pos, resumed, meta)
+
+
+def _language_encoder(dataset, cfg: SlimConfig, opts: TrainOptions):
+    """The frozen encoder; for a pack, its precomputed embeddings (the encoder may not exist there)."""
+    if isinstance(dataset, PackedWindowDataset):
+        if dataset.language_encoder != cfg.language.encoder:
+            raise ValueError(f"{opts.data} holds {dataset.language_encoder} embeddings; the config uses "
+                             f"{cfg.language.encoder}")
+        return PackedLanguage(dataset.language_encoder, dataset.embeddings)
+    return build_encoder(cfg.language, path=opts.language_path, device="cpu")
 
 
 def _loader(s: _Session) -> DataLoader:
@@ -263,6 +285,9 @@ def _step(s: _Session, collated, params: list[torch.Tensor], amp, stop: threadin
     local = s.batch_size // d.world
     tau, noise = flow_draws(cfg, s.opts.seed, s.pos.step, s.batch_size, d.rank * local, (d.rank + 1) * local)
     batch = to_batch(collated, s.language, cfg.vision.image_size, d.device, s.opts.stage, tau, noise)
+    if tcfg.shift_pad:
+        batch = _augment(batch, tcfg.shift_pad, s.opts.seed, s.pos.step, s.batch_size, d.rank * local,
+                         (d.rank + 1) * local)
     with amp:
         out = s.net(batch, s.ema)
     s.optimizer.zero_grad(set_to_none=True)
@@ -284,6 +309,30 @@ def _step(s: _Session, collated, params: list[torch.Tensor], amp, stop: threadin
         # On this rank's share of the batch (rank 0 writes the log).
         record["diagnostics"] = collapse_diagnostics(out["future"], out["fdm_prediction"], out["fdm_target"])
     return record, stopping
+
+
+def _validate(s: _Session) -> None:
+    """One point of the val learning curve (rank 0): the current weights on the val split."""
+    from slim_envs.protocol import TASKS
+
+    tasks = s.opts.val_tasks or TASKS
+    result = evaluate_val(s.model, s.stats, s.language, tasks, s.opts.val_trials, str(s.d.device))
+    points = [p for p in read_progress(s.run) if p["step"] != s.pos.step] + [{"step": s.pos.step, **result}]
+    write_progress(s.run, points)
+    if s.opts.plots:
+        plot_progress(s.run, points)
+    tqdm.write(f"val step {s.pos.step}: overall {result['overall']:.1f} "
+               + " ".join(f"{k}={v:.0f}" for k, v in result["per_task"].items()))
+
+
+def _augment(batch: Batch, pad: int, seed: int, step: int, global_batch: int, lo: int, hi: int) -> Batch:
+    """Random shift of this rank's samples lo..hi; offsets drawn for the global batch from (seed, step) and
+    sliced, like the flow draws, so they do not depend on the number of processes (or on a resume)."""
+    g = torch.Generator().manual_seed(derive_seed(seed, "augment", step))
+    offsets = shift_offsets(global_batch, batch.images.shape[1], pad, g)[lo:hi]          # (b, V, 2)
+    future = batch.future_images
+    return dataclasses.replace(batch, images=random_shift(batch.images, offsets, pad),
+                               future_images=random_shift(future, offsets, pad) if future is not None else None)
 
 
 def _train(opts: TrainOptions, d: ddp.Dist, stop: threading.Event, on_step: StepHook | None) -> dict[str, Any]:
@@ -315,6 +364,10 @@ def _train(opts: TrainOptions, d: ddp.Dist, stop: threading.Event, on_step: Step
                         if opts.plots and (last or time.perf_counter() - plotted > PLOT_EVERY_S):
                             write_plots(s.run, read_metrics(metrics_path))
                             plotted = time.perf_counter()
+                    ddp.barrier(d)
+                if opts.val_every and (s.pos.step % opts.val_every == 0 or last):
+                    if d.main:
+                        _validate(s)
                     ddp.barrier(d)
                 if last:
                     break

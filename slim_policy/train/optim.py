@@ -1,11 +1,13 @@
 """The optimiser recipe: AdamW over (component x decay) parameter groups (the learning-rate schedule is in schedule.py).
 
-Components (each with its own peak rate, see TrainConfig):
-  vision  ``vision.*``, the visual encoder g_psi;
-  action  the action stream: the action half of every MoT block (``trunk.blocks.N.act.*``) and its final
-          norm, the action encoder, action registers and positions, the flow-time MLP, the velocity head;
-  rest    everything else: the observation half of the trunk, observation/state/language interfaces,
-          future slots, objective embeddings, the future-latent (FDM) head.
+Components (each with its own peak rate, see TrainConfig), as the paper's appendix defines them:
+  vision  ``vision.*``, the visual encoder g_psi (paper: 86.58M at 1e-5);
+  action  "the action model" (paper: 385.56M at 1e-4): the whole MoT trunk (both streams) plus every
+          interface around it: observation/state/language projections, future slots, registers, position
+          tables, the action encoder, flow-time MLP, objective embeddings, the velocity and future-latent
+          heads (the 7.60M of "action/state interfaces, token embeddings, conditioning projections, heads");
+  rest    trainable parameters outside both (paper: 2.5e-5). SlimModel has none: a module added later
+          lands here until it is named below, so the choice of its rate is never made silently.
 Decay follows slim_policy.params.takes_decay (matrices only). Group order and parameter order are fixed
 (model order), so an optimiser state saved by one process loads into another by index.
 """
@@ -18,13 +20,16 @@ from slim_policy.params import takes_decay
 from slim_policy.train.config import TrainConfig
 
 COMPONENTS = ("action", "vision", "rest")
-_ACTION_PREFIXES = ("action_encoder.", "registers", "act_pos", "time_mlp.", "velocity_head.", "trunk.act_norm.")
+# Top-level SlimModel attributes that make up the action model besides the trunk.
+_INTERFACES = ("obs_proj", "proprio_proj", "future_slots", "obs_pos", "action_encoder", "registers", "act_pos",
+               "lang_proj", "lang_pos", "time_mlp", "objective_embed", "velocity_head", "future_head")
 
 
 def component_of(name: str) -> str:
-    if name.startswith("vision."):
+    top = name.split(".", 1)[0]
+    if top == "vision":
         return "vision"
-    if name.startswith(_ACTION_PREFIXES) or (name.startswith("trunk.blocks.") and ".act." in name):
+    if top == "trunk" or top in _INTERFACES:
         return "action"
     return "rest"
 

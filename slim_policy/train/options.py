@@ -7,6 +7,7 @@ type; the resolved configs (not the strings) are what the run records and what a
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,7 +40,12 @@ class TrainOptions:
     lang_cache: str | None = None     # on-disk language-embedding cache dir
     language_path: str | None = None  # local T5-small dir for the paper preset
     plots: bool = True                # write loss.png / diagnostics.png (at the end and every few minutes)
-    frame_cache: bool = False         # views decoded and resized once, kept in RAM (rounds to grey levels)
+    frame_cache: bool | None = None   # views decoded and resized once, kept in RAM (rounds to grey levels);
+                                      # None: the training preset's default (TrainConfig.frame_cache)
+    vision_weights: str | None = None # DINOv2 state dict for the ViT encoder at the start (slim_policy.vision_weights)
+    val_every: int | None = None      # evaluate on the val split every this many steps (and at the end)
+    val_trials: int = 1               # val trials per task (nominal condition)
+    val_tasks: tuple[str, ...] | None = None   # default: every task of the protocol
 
     def __post_init__(self) -> None:
         if self.stage not in (1, 2):
@@ -50,6 +56,10 @@ class TrainOptions:
             raise ValueError("--steps must be >= 1 and --epochs > 0")
         if self.stage == 2 and not self.ema:
             raise ValueError("--no-ema applies to Stage 1 only (Stage 2 has no EMA target)")
+        if self.vision_weights and self.init:
+            raise ValueError("give --vision-weights or --init, not both (--init already holds an encoder)")
+        if (self.val_every is not None and self.val_every < 1) or self.val_trials < 1:
+            raise ValueError("--val-every and --val-trials must be >= 1")
 
 
 def _parse_value(current: Any, text: str, key: str) -> Any:
@@ -95,6 +105,10 @@ def resolve_configs(opts: TrainOptions) -> tuple[SlimConfig, TrainConfig]:
     return model_cfg, train_cfg
 
 
+def frame_cache_on(opts: TrainOptions, train_cfg: TrainConfig) -> bool:
+    return train_cfg.frame_cache if opts.frame_cache is None else opts.frame_cache
+
+
 def identity(opts: TrainOptions, model_cfg: SlimConfig, train_cfg: TrainConfig, batch_size: int,
              total_steps: int, windows: int) -> dict[str, Any]:
     """Everything that decides the trajectory; a re-run of the same command must reproduce it to resume.
@@ -108,9 +122,20 @@ def identity(opts: TrainOptions, model_cfg: SlimConfig, train_cfg: TrainConfig, 
              "ema": opts.stage == 1 and opts.ema, "seed": opts.seed, "batch_size": batch_size,
              "total_steps": total_steps, "model_config": config_to_dict(model_cfg),
              "train_config": train_config_to_dict(train_cfg)}
-    if opts.frame_cache:
+    if frame_cache_on(opts, train_cfg):
         ident["frame_cache"] = True
+    if opts.vision_weights:           # recorded only when given, like the frame cache
+        ident["vision_weights"] = {"path": str(Path(opts.vision_weights).resolve()),
+                                   "sha256": file_sha256(opts.vision_weights)}
     return ident
+
+
+def file_sha256(path: str | Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
 
 
 def check_or_write_run(run: Path, ident: dict[str, Any], extra: dict[str, Any], write: bool) -> None:

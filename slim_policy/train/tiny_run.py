@@ -28,6 +28,19 @@ the first time every demo is drawn, with the step stalled meanwhile) and keeps t
 resident for Stage 2); after that a Stage-2 step took a median 0.345 s (2.6-2.8 steps/s against 1.93),
 which pays off on runs longer than about half an hour. Scale the step counts with --stage1-steps /
 --stage2-steps for another machine; a GPU runs the same with --device cuda (and a larger --batch-size).
+
+``--config cpu`` runs the same phases with the preset built to learn on this CPU (conv encoder, 80 px,
+fp32, random shift, frame cache; slim_policy.config / slim_policy.train.config); ``--val-every N`` adds
+val-split learning curves (val_progress.json / .png in each stage's run directory).
+
+The paper's ablation "Stage 2 without Stage 1", at equal steps and judged on the val split, is the Stage-2
+command without ``--init`` (recorded as ``"ablation": "stage2_only"`` in run.json; its normalisation is then
+fitted on the data instead of inherited):
+
+    slim-policy train --stage 2 --config cpu --data DEMOS --out OUT/stage2_only --steps S2 --frame-cache \
+        --val-every 1000 --val-trials 2
+    slim-envs eval --policy slim:OUT/stage2_only --tasks all --conditions nominal --trials 10 --split val \
+        --out OUT/eval_val_stage2_only        # against the same command on OUT/stage2
 """
 from __future__ import annotations
 
@@ -40,6 +53,7 @@ import torch
 
 from slim_policy.train.config import PRECISIONS
 from slim_policy.train.loop import train
+from slim_policy.train.config import get_train_config
 from slim_policy.train.options import TrainOptions
 
 STAGE1_STEPS, STAGE2_STEPS = 2000, 12000
@@ -48,6 +62,9 @@ STAGE1_STEPS, STAGE2_STEPS = 2000, 12000
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--out", required=True, help="root directory: OUT/demos, OUT/stage1, OUT/stage2")
+    p.add_argument("--config", default="tiny", help="preset of both stages (default tiny; cpu learns faster here)")
+    p.add_argument("--val-every", type=int, default=None, help="val-split learning curve every N steps")
+    p.add_argument("--val-trials", type=int, default=1, help="val trials per task at each --val-every")
     p.add_argument("--per-task", type=int, default=150, help="demos per task (default 150, the protocol's)")
     p.add_argument("--demos", default=None, help="demo directory (default OUT/demos); generated or resumed there")
     p.add_argument("--image-size", type=int, default=224, help="demo render size (default 224, the protocol's)")
@@ -59,11 +76,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--workers", type=int, default=None,
                    help="DataLoader workers (default 1, which decodes the next JPEG batch while the step "
                         "computes; 0 with --frame-cache, whose cache lives in the training process)")
-    p.add_argument("--frame-cache", action="store_true",
-                   help="keep every view decoded and resized to 64 px in RAM (~3.7 GB for the 750 demos)")
+    p.add_argument("--frame-cache", action=argparse.BooleanOptionalAction, default=None,
+                   help="keep every view decoded and resized in RAM (~3.7 GB for the 750 demos at 64 px; "
+                        "default: the preset's, on for cpu)")
     p.add_argument("--precision", choices=PRECISIONS, default=None,
-                   help="autocast precision of both stages (default: the tiny preset's bf16; fp32 was faster "
-                        "on the 2-core development CPU)")
+                   help="autocast precision of both stages (default: the preset's, fp32 for tiny and cpu: on "
+                        "the 2-core development CPU, without avx512_bf16/AMX, bf16 autocast was ~10x slower)")
     p.add_argument("--threads", type=int, default=2,
                    help="torch threads (default 2; use 1 when another job shares a 2-core CPU)")
     p.add_argument("--device", default=None)
@@ -78,8 +96,10 @@ def main(argv: list[str] | None = None) -> int:
         return code
     torch.set_num_threads(args.threads)
     overrides = (f"train.precision={args.precision}",) if args.precision else ()
-    common = dict(config="tiny", data=str(demos), batch_size=args.batch_size, seed=args.seed,
-                  workers=args.workers if args.workers is not None else (0 if args.frame_cache else 1),
+    cache = get_train_config(args.config).frame_cache if args.frame_cache is None else args.frame_cache
+    common = dict(config=args.config, data=str(demos), batch_size=args.batch_size, seed=args.seed,
+                  val_every=args.val_every, val_trials=args.val_trials,
+                  workers=args.workers if args.workers is not None else (0 if cache else 1),
                   device=args.device, overrides=overrides, frame_cache=args.frame_cache)
     for stage, steps, init in ((1, args.stage1_steps, None), (2, args.stage2_steps, str(out / "stage1"))):
         summary = train(TrainOptions(stage=stage, out=str(out / f"stage{stage}"), steps=steps, init=init, **common))
