@@ -171,17 +171,20 @@ TINY = _register(SlimConfig(
 
 
 # Learns inside one working session of the 2-core development CPU (see slim_policy.train.config's ``cpu``
-# recipe and benchmarks/bench_train.py for the measurements): a from-scratch conv encoder (locality prior;
-# a 2-block ViT at 64 px left the policy leaning on proprio), total stride 8, so 80-px views give a 10 x 10
-# grid = 100 tokens per view; the tiny preset's d=128 2-block trunk and MiniLM language encoder.
+# recipe): a from-scratch conv encoder (a locality prior; SLIM-tiny's 2-block ViT at 64 px left the policy
+# leaning on proprio), total stride 8, the tiny preset's d=128 2-block trunk and MiniLM language encoder.
+# 64-px views, because larger ones did not pay here (benchmarks/bench_train.py, cpu preset, batch 32, 1
+# thread, load ~3-5 from other jobs): Stage 2 21.0 samples/s at 64 px against 7.6 at 80 px (a Stage-2
+# step alone: 1.6 s at 64, 3.9 s at 80, 4.3 s at 96 px; 2.3 s at 96 px with stride 16), so in a fixed hour
+# 64 px sees ~2.5x the samples, and samples seen, not capacity, is what held SLIM-tiny back.
 CPU = _register(SlimConfig(
     name="cpu",
-    vision=VisionConfig(kind="conv", image_size=80, patch_size=8, width=128, depth=1, heads=1, pos_grid=1,
+    vision=VisionConfig(kind="conv", image_size=64, patch_size=8, width=128, depth=1, heads=1, pos_grid=1,
                         norm_groups=8),
     language=LanguageConfig(encoder="all-minilm-l6-v2", dim=384, max_tokens=16),
     trunk=TrunkConfig(width=128, depth=2, heads=4),
     num_action_registers=2,
-    max_obs_positions=1 + 2 * 2 * 100,
+    max_obs_positions=1 + 2 * 2 * 64,             # state + 2 views x 8 x 8 cells, current and future
     head_hidden=256,
 ))
 
