@@ -5,8 +5,8 @@ fits in a budget. Prints steps/s and samples/s per stage, with the preset's imag
     MUJOCO_GL=egl PYTHONPATH=. .venv/bin/python benchmarks/bench_train.py                 # tiny, batch 32
     ... benchmarks/bench_train.py --data demos/ --batch-size 32 --steps 30 --threads 2 --workers 1
 
-    ... benchmarks/bench_train.py --config cpu --demo-size 224 --frame-cache --set vision.image_size=96 \
-            --set max_obs_positions=577
+    ... benchmarks/bench_train.py --config cpu --demo-size 224 --frame-cache --set max_obs_positions=577 \
+            --set vision.image_size=96        # overrides apply in order: room for the tokens first
 
 Without --data it generates 2 carrot_in_bowl demos at --demo-size px (default 64) into a temporary directory. The first
 ``--warmup`` steps of each stage are excluded (allocator and cache warm-up). Figures depend on the load:

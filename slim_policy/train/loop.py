@@ -1,9 +1,11 @@
 """The training loop: one function, ``train(options)``, for both stages, one or many processes.
 
 Per optimiser step: learning rates from the schedule (a function of the step), the global batch's flow
-randomness drawn from a (seed, step) stream and sliced per rank, a bf16-autocast forward of the stage's
-objective, backward, clip to 1.0, AdamW, then (Stage 1) the EMA target update. Rank 0 appends one JSON
-line per step to ``metrics.jsonl`` and writes checkpoints every ``save_every`` steps and at the end.
+randomness (and the random-shift offsets, when the recipe has them) drawn from a (seed, step) stream and
+sliced per rank, a forward of the stage's objective under the recipe's autocast precision (bf16 or fp32),
+backward, clip to 1.0, AdamW, then (Stage 1) the EMA target update. Rank 0 appends one JSON line per step
+to ``metrics.jsonl``, writes checkpoints every ``save_every`` steps and at the end, and with ``val_every``
+adds a point of the val-split learning curve (slim_policy.train.validation).
 
 Re-running the same command resumes from the newest checkpoint of ``--out``: weights, optimiser, EMA,
 RNG and the (epoch, batch) position are restored, metrics past the checkpoint are dropped, and the steps
@@ -365,7 +367,8 @@ def _train(opts: TrainOptions, d: ddp.Dist, stop: threading.Event, on_step: Step
                             write_plots(s.run, read_metrics(metrics_path))
                             plotted = time.perf_counter()
                     ddp.barrier(d)
-                if opts.val_every and (s.pos.step % opts.val_every == 0 or last):
+                # Not on a signal's stop: a val round takes minutes, and the stop was asked for now.
+                if opts.val_every and not stopping and (s.pos.step % opts.val_every == 0 or s.pos.step == s.total):
                     if d.main:
                         _validate(s)
                     ddp.barrier(d)
