@@ -6,6 +6,7 @@ import sys
 
 import slim_envs  # noqa: F401  (sets the MUJOCO_GL default before anything imports mujoco)
 from slim_envs import protocol
+from slim_envs.cli_args import image_size, int_at_least, timeout_seconds
 
 
 def _names(kind: str, text: str, valid: tuple[str, ...]) -> tuple[str, ...]:
@@ -63,16 +64,13 @@ def cmd_eval(args) -> int:
     from slim_envs.evaluation.results import markdown_table
     from slim_envs.evaluation.runner import EvalConfig, run_eval
     from slim_envs.tasks import available_tasks
-    if args.trials < 1:
-        raise ValueError(f"--trials must be >= 1, got {args.trials}")
-    if args.replan is not None and args.replan < 1:
-        raise ValueError(f"--replan must be >= 1, got {args.replan}")
     cfg = EvalConfig(policy=args.policy, tasks=_names("task", args.tasks, available_tasks()),
                      conditions=_names("condition", args.conditions, available_conditions()),
                      trials=args.trials, out=args.out, workers=args.workers, replan=args.replan,
                      policy_timeout_s=args.policy_timeout or None, record_actions=args.record_actions,
                      render_mode=args.render_mode, backend=args.backend, ray_address=args.ray_address,
-                     video=args.video, split=args.split)
+                     video=args.video, split=args.split, isolate=not args.in_process,
+                     retry_errors=args.retry_errors)
     results = run_eval(cfg, show_progress=not args.quiet)
     agg = results["aggregate"]
     print(f"\npolicy {args.policy}" + (" (uses privileged observations)" if results["policy"].get("uses_privileged") else "")
@@ -82,7 +80,8 @@ def cmd_eval(args) -> int:
     print(f"pictures: {args.out}/progress.png (bar chart)  {args.out}/conditions_trial0.png (trial 0, every condition)"
           + (f"  {args.out}/videos/" if args.video else ""))
     if agg["errored_episodes"]:
-        print(f"{agg['errored_episodes']} episode(s) errored (scored 0); see the 'error' field in episodes.jsonl")
+        print(f"{agg['errored_episodes']} episode(s) errored (scored 0); see the 'error' field in episodes.jsonl; "
+              "re-run with --retry-errors to run them again")
     return 0
 
 
@@ -122,9 +121,9 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("render", help="render a scene (both views) or a contact sheet to PNG")
     s.add_argument("--task", default="all", help="task id, comma list or 'all' (default all: a contact sheet)")
     s.add_argument("--condition", default="nominal", help="condition, comma list or 'all'")
-    s.add_argument("--trial", type=int, default=0)
+    s.add_argument("--trial", type=int_at_least(0), default=0)
     s.add_argument("--mode", choices=("fast", "pretty"), default="pretty", help="render mode (default pretty)")
-    s.add_argument("--size", type=int, default=224, help="image size in pixels")
+    s.add_argument("--size", type=image_size, default=224, help="image size in pixels (>= 16)")
     s.add_argument("--out", required=True, help="output PNG path")
     s.set_defaults(func=cmd_render)
 
@@ -132,15 +131,23 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--policy", default="expert", help="expert, random, noop, ws://HOST:PORT, pkg.mod:factory, slim:CKPT")
     s.add_argument("--tasks", default="all", help="comma list or 'all'")
     s.add_argument("--conditions", default="all", help="comma list or 'all'")
-    s.add_argument("--trials", type=int, default=protocol.TRIALS_PER_CELL, help="trials per task x condition")
+    s.add_argument("--trials", type=int_at_least(1), default=protocol.TRIALS_PER_CELL,
+                   help="trials per task x condition")
     s.add_argument("--out", required=True, help="output directory (re-running resumes it)")
-    s.add_argument("--workers", type=int, default=1, help="worker processes on this machine")
+    s.add_argument("--workers", type=int_at_least(1), default=1, help="worker processes on this machine")
     s.add_argument("--backend", choices=("local", "ray"), default="local",
                    help="local worker processes, or Ray actors (a local Ray instance unless --ray-address)")
     s.add_argument("--ray-address", default=None, help="Ray cluster to join ('auto' or HOST:PORT)")
-    s.add_argument("--replan", type=int, default=None, help="actions executed per chunk (default: whole chunk)")
+    s.add_argument("--replan", type=int_at_least(1), default=None,
+                   help="actions executed per chunk (default: whole chunk)")
     s.add_argument("--video", action="store_true", help="write an mp4 per episode (both views) under OUT/videos")
-    s.add_argument("--policy-timeout", type=float, default=60.0, help="seconds per policy call (0: no limit)")
+    s.add_argument("--policy-timeout", type=timeout_seconds, default=60.0,
+                   help="seconds per policy call (0: no limit); a policy past it is killed and the episode errored")
+    s.add_argument("--in-process", action="store_true",
+                   help="run the policy inside the worker process instead of a process of its own (saves the "
+                        "start-up; a policy that exits or crashes then ends the whole run)")
+    s.add_argument("--retry-errors", action="store_true",
+                   help="when resuming, run the episodes that errored again (e.g. a policy server that was down)")
     s.add_argument("--record-actions", action="store_true", help="save each episode's actions (for verify)")
     s.add_argument("--render-mode", choices=("fast", "pretty"), default="fast")
     s.add_argument("--split", choices=protocol.SPLITS, default="test",
@@ -151,8 +158,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("bench", help="environment speed: steps/s with and without rendering vs raw MuJoCo")
     s.add_argument("--task", default="carrot_in_bowl")
-    s.add_argument("--steps", type=int, default=300)
-    s.add_argument("--repeats", type=int, default=3)
+    s.add_argument("--steps", type=int_at_least(1), default=300)
+    s.add_argument("--repeats", type=int_at_least(1), default=3)
     s.set_defaults(func=cmd_bench)
 
     s = sub.add_parser("doctor", help="which headless GL backend works; versions")
@@ -162,8 +169,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("out", help="output .usd/.usda/.usdc path; textures go to OUT_usdpkg/ beside it")
     s.add_argument("--task", required=True)
     s.add_argument("--condition", default="nominal")
-    s.add_argument("--trial", type=int, default=0)
-    s.add_argument("--steps", type=int, default=0, help="also animate this many control steps of --policy")
+    s.add_argument("--trial", type=int_at_least(0), default=0)
+    s.add_argument("--steps", type=int_at_least(0), default=0, help="also animate this many control steps of --policy")
     s.add_argument("--policy", default="noop", help="policy spec for --steps (default noop)")
     s.set_defaults(func=cmd_export_usd)
 

@@ -13,13 +13,17 @@ from dm_env import specs
 
 from slim_envs.arena import WORKSPACE_CAMERA
 from slim_envs.rendering import SceneRenderer
-from slim_envs.spec import ACTION_DIM, IMAGE_SIZE, PROPRIO_DIM
+from slim_envs import protocol
+from slim_envs.spec import ACTION_DIM, IMAGE_SIZE, PROPRIO_DIM, REAL_DTYPE_KINDS
 
 
 def validate_action(action) -> np.ndarray:
     """float32 (7,) clipped to [-1, 1]; raises ValueError naming the problem for bad input."""
     try:
-        arr = np.asarray(action, dtype=np.float64)
+        arr = np.asarray(action)
+        if arr.dtype.kind not in REAL_DTYPE_KINDS:   # complex or text would convert (losing the imaginary part)
+            raise TypeError(f"dtype {arr.dtype} is not real numbers")
+        arr = arr.astype(np.float64)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"action must be an array of {ACTION_DIM} numbers, got {type(action).__name__}: {exc}") from exc
     if arr.shape != (ACTION_DIM,):
@@ -60,7 +64,7 @@ class SlimEnvironment(composer.Environment):
         return self.task.INFO.horizon
 
     def set_trial(self, trial: int) -> None:
-        self.task.set_trial(trial)
+        self.task.set_trial(protocol.check_trial(trial))
 
     def render_camera(self, camera: str) -> np.ndarray:
         return self._renderer.render(self.physics.data.ptr, camera)
@@ -127,5 +131,5 @@ def make(task: str, condition: str = "nominal", trial: int = 0, *, render: bool 
     ``split``'s trial stream ("test": the evaluation trials; "val": held-out tuning trials)."""
     from slim_envs.tasks import get_task_class
     cls = get_task_class(task)
-    return SlimEnvironment(cls(trial=trial, condition=condition, demo=demo, split=split), render=render,
+    return SlimEnvironment(cls(trial=protocol.check_trial(trial), condition=condition, demo=demo, split=split), render=render,
                            image_size=image_size, render_mode=render_mode)

@@ -54,6 +54,17 @@ def policy_seed(task: str, trial: int, condition: str, *, demo: bool = False, sp
     return stable_seed(_namespace("policy", demo, split), task, str(trial), condition)
 
 
+def check_trial(trial) -> int:
+    """``trial`` as an int if it is an integer >= 0, else a ValueError in one sentence. Floats are refused
+    even when whole: the seeds hash the trial's text, so 0.0 would name another layout than 0."""
+    import numbers
+    if isinstance(trial, bool) or not isinstance(trial, numbers.Integral):
+        raise ValueError(f"trial must be an integer >= 0, got {trial!r} ({type(trial).__name__})")
+    if trial < 0:
+        raise ValueError(f"trial must be an integer >= 0, got {trial}")
+    return int(trial)
+
+
 def check_name(kind: str, name: str, valid: tuple[str, ...] | list[str]) -> str:
     """Return ``name`` if valid, else raise a ValueError that lists the valid names."""
     if name not in valid:

@@ -17,6 +17,8 @@ from __future__ import annotations
 CONTROL_HZ = 20                 # control steps per second
 CONTROL_DT = 1.0 / CONTROL_HZ   # seconds per control step
 ACTION_DIM = 7
+# numpy dtype kinds an action may arrive as: signed and unsigned integers and floats (not bool, complex, text).
+REAL_DTYPE_KINDS = "iuf"
 IMAGE_SIZE = 224
 MAX_DELTA_POS = 0.02            # metres per control step at |action| = 1 (0.4 m/s)
 MAX_DELTA_ROT = 0.15            # radians per control step at |action| = 1 (3 rad/s)

@@ -1,12 +1,13 @@
 """One evaluation episode: a policy acting in one (task, condition, trial) until completion or horizon.
 
-Robust to bad policies: an exception, a non-finite or wrongly shaped chunk, or a call that exceeds the
-per-call timeout ends the episode with score 0 and the error recorded; the caller goes on.
+Robust to bad policies: an exception (SystemExit included), a non-finite or wrongly shaped chunk, or a
+call that exceeds the per-call timeout ends the episode with score 0 and the error recorded; the caller
+goes on. A policy that ends its process is handled one level up: the runner runs policies in a process of
+their own (``slim_envs.evaluation.isolation``), whose death reaches this loop as a PolicyFailure.
 """
 from __future__ import annotations
 
 import dataclasses
-import inspect
 import threading
 import time
 import traceback
@@ -14,7 +15,7 @@ import traceback
 import numpy as np
 
 from slim_envs import protocol
-from slim_envs.policies.base import validate_chunk
+from slim_envs.policies.base import PolicyFailure, adapt, validate_chunk
 
 
 @dataclasses.dataclass(frozen=True, order=True)
@@ -27,20 +28,8 @@ class EpisodeKey:
         return f"{self.task}/{self.condition}/{self.trial}"
 
 
-class PolicyTimeout(RuntimeError):
+class PolicyTimeout(PolicyFailure):
     pass
-
-
-def _reset_policy(policy, instruction: str, seed: int) -> None:
-    """reset(instruction, seed=...) where the policy takes a seed, else reset(instruction)."""
-    try:
-        params = inspect.signature(policy.reset).parameters
-    except (TypeError, ValueError):
-        params = {}
-    if "seed" in params or any(p.kind == p.VAR_KEYWORD for p in params.values()):
-        policy.reset(instruction, seed=seed)
-    else:
-        policy.reset(instruction)
 
 
 class _TimedCaller:
@@ -69,6 +58,9 @@ class _TimedCaller:
         thread.join(self.timeout_s)
         if thread.is_alive():
             raise PolicyTimeout(f"policy call exceeded the per-call timeout of {self.timeout_s:g} s")
+        if isinstance(box.get("error"), (SystemExit, KeyboardInterrupt)):
+            # Raised by the policy on its own thread (a real Ctrl-C reaches the main thread instead).
+            raise PolicyFailure(f"the policy raised {type(box['error']).__name__}({box['error']})")
         if "error" in box:
             raise box["error"]
         return box["value"]
@@ -79,6 +71,7 @@ def run_episode(env, policy, key: EpisodeKey, *, replan: int | None = None, poli
     """Run one episode and return its record (see DESIGN.md section 4). ``split`` names the trial stream
     ``env`` was built for (slim_envs.make(..., split=)); the record's seeds come from it."""
     env.set_trial(key.trial)
+    policy = adapt(policy)
     call = _TimedCaller(policy_timeout_s)
     policy_seed = protocol.policy_seed(key.task, key.trial, key.condition, split=split)
     actions: list[np.ndarray] = []
@@ -92,7 +85,7 @@ def run_episode(env, policy, key: EpisodeKey, *, replan: int | None = None, poli
         frame_callback(ts.observation)
     try:
         t0 = time.perf_counter()
-        call(_reset_policy, policy, ts.observation["instruction"], policy_seed)
+        call(policy.reset, ts.observation["instruction"], seed=policy_seed)
         policy_time += time.perf_counter() - t0
         while not ts.last():
             t0 = time.perf_counter()
@@ -109,10 +102,10 @@ def run_episode(env, policy, key: EpisodeKey, *, replan: int | None = None, poli
                 if ts.last():
                     break
             sim_time += time.perf_counter() - t0
-    except Exception as exc:   # noqa: BLE001 - any policy failure scores 0 and is recorded
-        error = f"{type(exc).__name__}: {exc}"
-        if not isinstance(exc, PolicyTimeout):
-            error += "\n" + "".join(traceback.format_exception(exc)[-3:])
+    except PolicyFailure as exc:   # described in full by its message: our frames would only add noise
+        error = exc.describe()
+    except (Exception, SystemExit) as exc:   # noqa: BLE001 - any policy failure scores 0 and is recorded
+        error = f"{type(exc).__name__}: {exc}\n" + "".join(traceback.format_exception(exc)[-3:])
     summary = env.episode_summary()
     record = {
         "task": key.task, "condition": key.condition, "trial": key.trial,

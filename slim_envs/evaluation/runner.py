@@ -2,7 +2,13 @@
 
 Each episode depends only on its key (task, condition, trial): the environment replays the trial from
 its seeds and the policy is reset with the episode's policy seed. So results are identical whatever the
-worker count or the order episodes run in, and a re-run of the same command skips finished episodes.
+worker count, the order episodes run in or whether the policy runs in a process of its own, and a re-run
+of the same command skips finished episodes (``retry_errors`` also re-runs the errored ones).
+
+The policy runs in a process of its own per worker (``isolation.py``) unless ``isolate=False``: then a
+policy that ends its process (os._exit, a segfault) ends the run with it. One run at a time holds OUT
+(``run_lock.py``); the run identity is written only once the policy has loaded, so a mistyped spec
+leaves the directory free for the corrected command.
 """
 from __future__ import annotations
 
@@ -20,6 +26,7 @@ from slim_envs.evaluation.episode import EpisodeKey, run_episode
 from slim_envs.evaluation.provenance import protocol_block
 from slim_envs.evaluation.results import aggregate, markdown_table, sort_records
 from slim_envs.evaluation.video import VideoWriter, video_relpath
+from slim_envs.policies.base import PolicyMetadataError
 
 
 @dataclasses.dataclass(frozen=True)
@@ -40,6 +47,8 @@ class EvalConfig:
     video: bool = False             # write OUT/videos/<task>/<condition>/<trial>.mp4 (both views)
     figures: bool = True            # write OUT/progress.png and OUT/conditions_trial0.png
     split: str = "test"             # "test": the protocol's trials; "val": held-out tuning trials
+    isolate: bool = True            # the policy in its own process (its death costs one episode, not the run)
+    retry_errors: bool = False      # on resume, run errored episodes again (a server that was down)
 
     def __post_init__(self) -> None:
         protocol.check_name("split", self.split, protocol.SPLITS)
@@ -75,10 +84,19 @@ def _worker_close() -> None:
     _WORKER.clear()
 
 
-def _worker_policy():
+def open_policy(cfg: EvalConfig):
+    """The policy of ``cfg`` behind the full contract: in its own process unless ``cfg.isolate`` is off."""
+    if cfg.isolate:
+        from slim_envs.evaluation.isolation import IsolatedPolicy
+        return IsolatedPolicy(cfg.policy, timeout_s=cfg.policy_timeout_s)
+    from slim_envs.policies.base import adapt
     from slim_envs.policies.spec import load_policy
+    return adapt(load_policy(cfg.policy), f"policy spec {cfg.policy!r}")
+
+
+def _worker_policy():
     if _WORKER["policy"] is None:
-        _WORKER["policy"] = load_policy(_WORKER["cfg"].policy)
+        _WORKER["policy"] = open_policy(_WORKER["cfg"])
     return _WORKER["policy"]
 
 
@@ -95,7 +113,8 @@ def _worker_run(key: EpisodeKey) -> dict:
     except Exception as exc:   # noqa: BLE001 - a policy that cannot load fails every episode, visibly
         raise RuntimeError(f"could not load policy {cfg.policy!r}: {exc}") from exc
     video = VideoWriter(Path(cfg.out) / video_relpath(key)) if cfg.video else None
-    record = run_episode(env, policy, key, replan=cfg.replan, policy_timeout_s=cfg.policy_timeout_s,
+    # An isolated policy times its own calls (and kills a hung process); a thread here would only add a hop.
+    record = run_episode(env, policy, key, replan=cfg.replan, policy_timeout_s=None if cfg.isolate else cfg.policy_timeout_s,
                          record_actions=cfg.record_actions, frame_callback=video.add if video else None,
                          split=cfg.split)
     if video is not None:
@@ -145,45 +164,59 @@ def write_json_atomic(path: Path, obj) -> None:
     os.replace(tmp, path)
 
 
-def check_run_identity(out: Path, cfg: EvalConfig) -> None:
+def check_run_identity(out: Path, cfg: EvalConfig) -> bool:
+    """Refuse a directory that holds another run's episodes; True when its identity is already written."""
     ident_path = out / "run.json"
-    ident = cfg.run_identity()
-    if ident_path.exists():
-        old = json.loads(ident_path.read_text())
-        if old != ident:
-            diff = {k: (old.get(k), v) for k, v in ident.items() if old.get(k) != v}
-            raise ValueError(f"{out} holds episodes of a different run ({diff}); use another --out "
-                             "or delete the directory")
-    else:
-        write_json_atomic(ident_path, ident)
+    if not ident_path.exists():
+        return False
+    old, ident = json.loads(ident_path.read_text()), cfg.run_identity()
+    if old != ident:
+        diff = {k: (old.get(k), v) for k, v in ident.items() if old.get(k) != v}
+        raise ValueError(f"{out} holds episodes of a different run ({diff}); use another --out "
+                         "or delete the directory")
+    return True
+
+
+def _resume(episodes_path: Path, cfg: EvalConfig) -> dict[str, dict]:
+    """The finished episodes of this grid, by id, after rewriting episodes.jsonl with one record per
+    episode (the latest; earlier runs may have left two) and without a torn line or, with
+    ``retry_errors``, the errored records that are about to be run again."""
+    wanted = {k.as_id() for k in cfg.keys()}
+    latest: dict[str, dict] = {}
+    for rec in load_episodes(episodes_path):
+        latest[EpisodeKey(rec["task"], rec["condition"], int(rec["trial"])).as_id()] = rec
+    if cfg.retry_errors:
+        latest = {rid: r for rid, r in latest.items() if not (rid in wanted and r.get("error"))}
+    if episodes_path.exists():
+        tmp = episodes_path.with_suffix(".jsonl.tmp")
+        tmp.write_text("".join(json.dumps(r) + "\n" for r in latest.values()))
+        os.replace(tmp, episodes_path)
+    return {rid: r for rid, r in latest.items() if rid in wanted}
 
 
 def run_eval(cfg: EvalConfig, *, show_progress: bool = True) -> dict:
+    from slim_envs.evaluation.run_lock import hold_run_directory
     from slim_envs.parallel import BACKENDS
     if cfg.backend not in BACKENDS:
         raise ValueError(f"unknown backend {cfg.backend!r}; valid backends: {', '.join(BACKENDS)}")
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
-    check_run_identity(out, cfg)
+    with hold_run_directory(out):
+        return _run_locked(cfg, out, show_progress)
+
+
+def _run_locked(cfg: EvalConfig, out: Path, show_progress: bool) -> dict:
+    identity_written = check_run_identity(out, cfg)
+    # Ask the policy for its metadata before the episodes: a policy that cannot load (or whose metadata
+    # results.json could not hold) fails here, once, before anything is written, and a one-client-at-a-time
+    # server is not kept waiting behind the episodes' own connection.
+    policy_meta = _policy_metadata(cfg)
+    if not identity_written:
+        write_json_atomic(out / "run.json", cfg.run_identity())
     episodes_path = out / "episodes.jsonl"
     wanted = {k.as_id(): k for k in cfg.keys()}
-    done = {}
-    for rec in load_episodes(episodes_path):
-        rid = EpisodeKey(rec["task"], rec["condition"], int(rec["trial"])).as_id()
-        if rid in wanted:
-            done[rid] = rec
+    done = _resume(episodes_path, cfg)
     todo = [k for rid, k in wanted.items() if rid not in done]
-    # Rewrite the file without a torn line before appending to it.
-    if episodes_path.exists():
-        kept = load_episodes(episodes_path)
-        tmp = episodes_path.with_suffix(".jsonl.tmp")
-        tmp.write_text("".join(json.dumps(r) + "\n" for r in kept))
-        os.replace(tmp, episodes_path)
-
-    # Ask the policy for its metadata before the episodes: a policy that cannot load fails here, once,
-    # and a one-client-at-a-time server is not kept waiting behind the episodes' own connection.
-    from slim_envs.policies.spec import load_policy
-    policy_meta = _policy_metadata(cfg.policy, load_policy)
     # Provenance is taken now, from the code and assets the workers are about to run.
     proto = protocol_block(cfg.tasks, cfg.conditions, cfg.trials, replan=cfg.replan,
                            render_mode=cfg.render_mode, image_size=cfg.image_size, split=cfg.split)
@@ -204,7 +237,8 @@ def run_eval(cfg: EvalConfig, *, show_progress: bool = True) -> dict:
     elapsed = time.perf_counter() - start
     records = sort_records(list(done.values()))
     results = {"protocol": proto, "policy": policy_meta, "per_episode": records, "aggregate": aggregate(records)}
-    results["run"] = {"workers": cfg.workers, "episodes_run_now": len(todo), "wall_time_s": round(elapsed, 2)}
+    results["run"] = {"workers": cfg.workers, "episodes_run_now": len(todo), "wall_time_s": round(elapsed, 2),
+                      "policy_process": "isolated" if cfg.isolate else "in-process"}
     write_json_atomic(out / "results.json", results)
     (out / "results.md").write_text(markdown_table(results["aggregate"]) + "\n")
     if cfg.figures:
@@ -221,19 +255,30 @@ def _execute(cfg: EvalConfig, todo: list[EpisodeKey]):
                        ray_address=cfg.ray_address, close=_worker_close)
 
 
-def _policy_metadata(spec: str, load_policy) -> dict:
-    """The policy's self-description for results.json; a spec that cannot load is an error here."""
+def _policy_metadata(cfg: EvalConfig) -> dict:
+    """The policy's self-description for results.json; a spec that cannot load, or metadata that
+    results.json could not hold, is an error here, before any episode."""
+    from slim_envs.evaluation.isolation import PolicyRaised
+    from slim_envs.policies.spec import PolicySpecError
     try:
-        policy = load_policy(spec)
+        policy = open_policy(cfg)
+    except (PolicySpecError, PolicyRaised) as exc:   # the spec's own message names the problem
+        if isinstance(exc, PolicyRaised) and exc.exc_type != "PolicySpecError":
+            raise RuntimeError(f"could not load policy {cfg.policy!r}: {exc}") from exc
+        raise RuntimeError(getattr(exc, "message", str(exc))) from exc
     except Exception as exc:   # noqa: BLE001 - any failure to build the policy ends the run, clearly
-        raise RuntimeError(f"could not load policy {spec!r}: {exc}") from exc
-    meta = {"spec": spec}
+        raise RuntimeError(f"could not load policy {cfg.policy!r}: {type(exc).__name__}: {exc}") from exc
     try:
-        meta.update(policy.metadata())
-    except Exception as exc:   # noqa: BLE001 - metadata is best effort (a remote server may be down)
-        meta["metadata_error"] = f"{type(exc).__name__}: {exc}"
-    meta["uses_privileged"] = bool(getattr(policy, "uses_privileged", False))
-    policy.close()
+        meta = {"spec": cfg.policy}
+        try:
+            meta.update(policy.metadata())
+        except PolicyMetadataError as exc:   # results.json could not hold it: stop before any episode
+            raise RuntimeError(str(exc)) from exc
+        except Exception as exc:   # noqa: BLE001 - metadata is best effort (a remote server may be down)
+            meta["metadata_error"] = f"{type(exc).__name__}: {exc}"
+        meta["uses_privileged"] = bool(policy.uses_privileged)
+    finally:
+        policy.close()
     return meta
 
 

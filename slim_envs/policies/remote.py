@@ -18,7 +18,8 @@ never send a reset (see server.py).
 Privileged state: ``observation["privileged"]`` is sent only when the server's metadata says
 ``"uses_privileged": True``; openpi servers do not say so and never receive it.
 
-Failure handling: every failure (server traceback, timeout, connection lost) closes the connection, because
+Failure handling: every failure (server traceback, timeout, connection lost, a reply that breaks the
+protocol such as a bad reset acknowledgement) closes the connection, because
 a late reply would otherwise be read as the answer to the next request; later ``act`` calls raise until
 ``reset`` opens a fresh connection for the next episode. Keepalive pings are off: an openpi server blocks
 its event loop during inference and would miss them; ``timeout_s`` bounds every wait instead.
@@ -37,6 +38,10 @@ from slim_envs.policies import msgpack_numpy
 from slim_envs.policies.base import Policy, PolicyError, validate_chunk
 
 RESET_KEY = "__reset__"
+# The largest message either side accepts (websockets closes with 1009 above it): 16 MiB, ~50 times an
+# observation with two 224 px views (2 x 150 KB) and room for 4 views of 1024 px; a peer cannot make
+# the other side buffer an unbounded frame.
+MAX_MESSAGE_BYTES = 16 * 2**20
 
 
 class RemotePolicyError(PolicyError):
@@ -110,6 +115,8 @@ class RemotePolicy(Policy):
                 message["seed"] = int(seed)
             reply = self._request(message)
             if not (isinstance(reply, dict) and reply.get(RESET_KEY) is True):
+                # Out of step with the server (a late reply, another protocol): this connection is unusable.
+                self._fail("bad reset acknowledgement")
                 raise RemotePolicyError(f"policy server at {self.uri} did not acknowledge reset; got {reply!r:.200}")
 
     def act(self, observation: Mapping[str, Any]) -> np.ndarray:
@@ -122,6 +129,7 @@ class RemotePolicy(Policy):
             request["instruction"] = self._instruction
         reply = self._request(request)
         if not isinstance(reply, dict) or "actions" not in reply:
+            self._fail("reply without actions")
             keys = sorted(map(str, reply)) if isinstance(reply, dict) else type(reply).__name__
             raise RemotePolicyError(f"policy server at {self.uri} replied without 'actions' (got {keys})")
         try:
@@ -171,7 +179,7 @@ class RemotePolicy(Policy):
             attempts += 1
             try:
                 # proxy=None: a policy server is never reached through the user's HTTP proxy settings.
-                return connect(self.uri, legacy=True, compression=None, max_size=None, proxy=None,
+                return connect(self.uri, legacy=True, compression=None, max_size=MAX_MESSAGE_BYTES, proxy=None,
                                open_timeout=max(deadline - time.monotonic(), 0.1), ping_interval=None,
                                close_timeout=1.0)
             except (InvalidURI, InvalidHandshake) as exc:  # reached something that is not our server: no retry

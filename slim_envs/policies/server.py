@@ -12,7 +12,9 @@ Metadata: ``{"policy": policy.metadata(), "uses_privileged": bool, "supports_res
 reset at the first observation of a connection and whenever the observation's instruction changes.
 
 Connections are served one at a time (a GPU model is one resource and a policy has per-episode state);
-others wait, before their metadata, until it is their turn. Every policy call runs on one dedicated
+others wait, before their metadata, until it is their turn. A client silent for ``idle_timeout_s``
+(default 120 s, ``--idle-timeout``) is closed with 1001 so that the next one is served. Messages over
+``MAX_MESSAGE_BYTES`` (16 MiB, see remote.py) are refused with close code 1009 on either side. Every policy call runs on one dedicated
 thread: the event loop stays free for health checks, keepalive and shutdown, and policies that care about
 their thread (GL contexts, CUDA streams) always see the same one.
 """
@@ -22,7 +24,6 @@ import argparse
 import asyncio
 import concurrent.futures
 import http
-import inspect
 import ipaddress
 import logging
 import queue
@@ -38,13 +39,18 @@ from websockets.exceptions import ConnectionClosed
 from websockets.protocol import State
 from websockets.frames import CloseCode
 
+from slim_envs.cli_args import port as port_number
+from slim_envs.cli_args import timeout_seconds
 from slim_envs.policies import msgpack_numpy
-from slim_envs.policies.base import Policy, validate_chunk
-from slim_envs.policies.remote import RESET_KEY
+from slim_envs.policies.base import ContractPolicy, Policy, adapt, validate_chunk
+from slim_envs.policies.remote import MAX_MESSAGE_BYTES, RESET_KEY
 
 logger = logging.getLogger(__name__)
 
 PROTOCOL_VERSION = 1
+# How long a connected client may stay silent before its connection is closed and the next client served.
+# Between two requests a client only steps its simulator (a chunk: milliseconds to a few seconds).
+IDLE_TIMEOUT_S = 120.0
 PolicySource = Policy | Callable[[], Policy]
 
 
@@ -83,7 +89,7 @@ class _PolicyThread:
 class _Session:
     """One connection's episode bookkeeping; runs on the policy thread."""
 
-    def __init__(self, policy: Policy) -> None:
+    def __init__(self, policy: ContractPolicy) -> None:
         self.policy = policy
         self.client_resets = False  # once a client sends resets, the server stops inferring episode starts
         self.started = False
@@ -97,10 +103,7 @@ class _Session:
             raise TypeError(f"expected an observation dict, got {type(request).__name__}")
         if request.get(RESET_KEY) is True:
             instruction, seed = str(request.get("instruction", "")), request.get("seed")
-            if seed is not None and _accepts_seed(self.policy.reset):
-                self.policy.reset(instruction, seed=int(seed))
-            else:
-                self.policy.reset(instruction)
+            self.policy.reset(instruction, seed=None if seed is None else int(seed))
             self.client_resets = True
             return msgpack_numpy.packb({RESET_KEY: True})
         instruction = request.get("instruction")
@@ -111,14 +114,6 @@ class _Session:
         chunk = validate_chunk(self.policy.act(request))
         infer_ms = 1000.0 * (time.perf_counter() - start)
         return msgpack_numpy.packb({"actions": chunk, "server_timing": {"infer_ms": infer_ms}})
-
-
-def _accepts_seed(reset: Callable[..., Any]) -> bool:
-    try:
-        params = inspect.signature(reset).parameters.values()
-    except (TypeError, ValueError):
-        return False
-    return any(p.name == "seed" or p.kind is inspect.Parameter.VAR_KEYWORD for p in params)
 
 
 async def _unless_closed(ws: ServerConnection, awaitable: Awaitable[Any]) -> Any:
@@ -150,7 +145,8 @@ class PolicyServer:
     """Serves ``policy`` (an instance shared by all connections, or a factory called per connection)."""
 
     def __init__(self, policy: PolicySource, host: str = "127.0.0.1", port: int = 8000, *,
-                 metadata: dict[str, Any] | None = None) -> None:
+                 metadata: dict[str, Any] | None = None, idle_timeout_s: float | None = IDLE_TIMEOUT_S) -> None:
+        self.idle_timeout_s = idle_timeout_s
         # A class is a factory too, although it has an ``act`` attribute.
         is_instance = not isinstance(policy, type) and callable(getattr(policy, "act", None))
         self._shared = policy if is_instance else None
@@ -160,12 +156,9 @@ class PolicyServer:
         self.host, self.port = host, port
         self._extra = dict(metadata or {})
 
-    def _open_policy(self) -> tuple[Policy, bytes]:
-        policy = self._shared if self._shared is not None else self._factory()
-        has_metadata = callable(getattr(policy, "metadata", None))
-        described = policy.metadata() if has_metadata else {"name": type(policy).__name__}
-        metadata = {**self._extra, "policy": described,
-                    "uses_privileged": bool(getattr(policy, "uses_privileged", False)),
+    def _open_policy(self) -> tuple[ContractPolicy, bytes]:
+        policy = adapt(self._shared if self._shared is not None else self._factory(), "served policy")
+        metadata = {**self._extra, "policy": policy.metadata(), "uses_privileged": policy.uses_privileged,
                     "supports_reset": True, "slim_protocol": PROTOCOL_VERSION}
         return policy, msgpack_numpy.packb(metadata)
 
@@ -186,7 +179,14 @@ class PolicyServer:
             await ws.send(metadata)
             session = _Session(policy)
             while True:
-                frame = await ws.recv()
+                try:
+                    frame = await asyncio.wait_for(ws.recv(), self.idle_timeout_s)
+                except asyncio.TimeoutError:
+                    # One client at a time: one that went quiet would hold every other client off for ever.
+                    logger.info("client %s idle for %g s; closing its connection", ws.remote_address,
+                                self.idle_timeout_s)
+                    await ws.close(CloseCode.GOING_AWAY, f"idle for {self.idle_timeout_s:g} s")
+                    break
                 reply = await _unless_closed(ws, asyncio.wrap_future(self._worker.submit(session.handle, frame)))
                 await ws.send(reply)
         except (ConnectionClosed, _ClientGone):
@@ -200,7 +200,7 @@ class PolicyServer:
                 pass
         finally:
             self._turn.release()
-            if policy is not None and self._factory is not None and callable(getattr(policy, "close", None)):
+            if policy is not None and self._factory is not None:
                 # On the policy thread, after anything still running there; failures are logged, not raised.
                 self._worker.submit(policy.close).add_done_callback(_log_close_failure)
 
@@ -209,7 +209,7 @@ class PolicyServer:
         """Serve until ``stop`` is set; ``on_ready(port)`` once listening (the real port when port=0)."""
         self._turn = asyncio.Lock()
         self._worker = _PolicyThread()
-        server = await serve(self._handle, self.host, self.port, compression=None, max_size=None,
+        server = await serve(self._handle, self.host, self.port, compression=None, max_size=MAX_MESSAGE_BYTES,
                              process_request=_health_check)
         try:
             self.port = server.sockets[0].getsockname()[1]
@@ -226,11 +226,12 @@ class PolicyServer:
 
 
 def serve_policy(policy: PolicySource, host: str = "127.0.0.1", port: int = 8000, *,
-                 metadata: dict[str, Any] | None = None, on_ready: Callable[[int], None] | None = None) -> None:
+                 metadata: dict[str, Any] | None = None, on_ready: Callable[[int], None] | None = None,
+                 idle_timeout_s: float | None = IDLE_TIMEOUT_S) -> None:
     """Serve in the foreground until SIGINT/SIGTERM, then close connections and return."""
     if not _is_loopback(host):
         logger.warning("binding %s: anyone who can reach it can drive this policy (the protocol has no auth)", host)
-    server = PolicyServer(policy, host, port, metadata=metadata)
+    server = PolicyServer(policy, host, port, metadata=metadata, idle_timeout_s=idle_timeout_s)
 
     async def main() -> None:
         stop = asyncio.Event()
@@ -244,10 +245,10 @@ def serve_policy(policy: PolicySource, host: str = "127.0.0.1", port: int = 8000
 
 
 def start_server_in_thread(policy: PolicySource, host: str = "127.0.0.1", port: int = 0, *,
-                           metadata: dict[str, Any] | None = None,
-                           startup_timeout_s: float = 10.0) -> tuple[int, Callable[[], None]]:
+                           metadata: dict[str, Any] | None = None, startup_timeout_s: float = 10.0,
+                           idle_timeout_s: float | None = IDLE_TIMEOUT_S) -> tuple[int, Callable[[], None]]:
     """Serve in a daemon thread (for tests and notebooks). Returns (port, stop); stop() is idempotent."""
-    server = PolicyServer(policy, host, port, metadata=metadata)
+    server = PolicyServer(policy, host, port, metadata=metadata, idle_timeout_s=idle_timeout_s)
     ready = threading.Event()
     state: dict[str, Any] = {}
 
@@ -288,7 +289,10 @@ def _is_loopback(host: str) -> bool:
 
 def _add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("spec", help="policy spec, as for `slim-envs eval --policy` (expert, random, slim:CKPT, ...)")
-    parser.add_argument("--port", type=int, default=8000, help="TCP port (0 picks a free one; default 8000)")
+    parser.add_argument("--port", type=port_number, default=8000, help="TCP port (0 picks a free one; default 8000)")
+    parser.add_argument("--idle-timeout", type=timeout_seconds, default=IDLE_TIMEOUT_S,
+                        help=f"seconds a connected client may stay silent before it is dropped and the next "
+                             f"one served (default {IDLE_TIMEOUT_S:g}; 0: never)")
     parser.add_argument("--host", default="127.0.0.1",
                         help="address to bind (default 127.0.0.1; other addresses expose an unauthenticated policy)")
 
@@ -297,20 +301,48 @@ def _serve_command(args: argparse.Namespace) -> int:
     from slim_envs.policies.spec import PolicySpecError, load_policy  # here: specs pull in optional families
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    # Before the policy loads (a checkpoint can take a minute): a busy port is then a one-line error at once.
+    problem = _port_problem(args.host, args.port)
+    if problem:
+        print(f"slim-envs serve-policy: error: {problem}", file=sys.stderr)
+        return 2
     try:
-        policy = load_policy(args.spec)
-    except PolicySpecError as exc:
+        policy = adapt(load_policy(args.spec), f"policy spec {args.spec!r}")
+    except (PolicySpecError, TypeError) as exc:
         print(f"slim-envs serve-policy: {exc}", file=sys.stderr)
         return 2
     try:
         # This line is the CLI's output (scripts and tests read the port from it), not a log record.
-        serve_policy(policy, args.host, args.port, on_ready=lambda port: print(
-            f"serving {args.spec} at ws://{args.host}:{port} (health check: http://{args.host}:{port}/healthz)",
-            flush=True))
+        serve_policy(policy, args.host, args.port, idle_timeout_s=args.idle_timeout or None,
+                     on_ready=lambda port: print(f"serving {args.spec} at ws://{args.host}:{port} (health check: "
+                                                 f"http://{args.host}:{port}/healthz)", flush=True))
+    except OSError as exc:   # the port was taken between the check and the bind
+        print(f"slim-envs serve-policy: error: cannot listen on {args.host}:{args.port}: {exc.strerror or exc}",
+              file=sys.stderr)
+        return 2
     finally:
-        if callable(getattr(policy, "close", None)):
-            policy.close()
+        policy.close()
     return 0
+
+
+def _port_problem(host: str, port: int) -> str | None:
+    """Why ``host:port`` cannot be listened on (in use, not an address of this machine), or None."""
+    import socket
+    if port == 0:
+        return None
+    try:
+        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
+    except socket.gaierror as exc:
+        return f"cannot resolve --host {host!r}: {exc.strerror}"
+    family, _, _, _, address = infos[0]
+    with socket.socket(family, socket.SOCK_STREAM) as sock:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)   # as the server binds: TIME_WAIT is no obstacle
+        try:
+            sock.bind(address)
+        except OSError as exc:
+            busy = " (another process is listening there; pick another --port)" if exc.errno == 98 else ""
+            return f"cannot listen on {host}:{port}: {exc.strerror}{busy}"
+    return None
 
 
 def add_serve_policy_parser(subparsers: Any) -> argparse.ArgumentParser:
