@@ -193,7 +193,7 @@ def synthetic_entry(entry_id: int, name: str, score_fn, grid=None, **fields):
     grid = grid or protocol_grid()
     base = dict(id=entry_id, name=name, notes="", policy_spec=name, uses_privileged=False, partial=False,
                 assets_match=True, deviations=[], grid=grid, model_size_m=None, latency_ms=None,
-                submitted_at="2026-01-01T00:00:00+00:00", has_action_logs=False, package_sha256="0" * 64,
+                submitted_at="2026-01-01T00:00:00+00:00", has_action_logs=True, package_sha256="0" * 64,
                 assets_sha256="0" * 64, mujoco_version="4.0.1", errored=0, verified=None,
                 scores={k: float(score_fn(*k)) for k in grid.keys()})
     base.update(fields)

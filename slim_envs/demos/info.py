@@ -4,10 +4,16 @@ stats.json's "action" and "proprio" entries have the policy's normaliser format 
 "percentiles"}: the 1st/99th percentiles per dimension over every step of every demo, numpy's default
 linear interpolation), so ``slim_policy.normalize.NormStats.from_dict`` reads the file as it is; "mean",
 "std", "min" and "max" ride along for people.
+
+A file that cannot be read as a demo file (not HDF5, truncated, a missing group, dataset or attribute,
+arrays of the wrong shape, NaN or infinity in its actions or proprio) is named with the reason, as
+``demos verify`` names it, and left out of the statistics; stats.json is written from the readable files
+only, never with a NaN, and not at all when no file is readable.
 """
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +22,8 @@ from slim_envs.demos import layout
 from slim_envs.demos.check import demo_files, open_demo_file
 from slim_envs.demos.frames import codec_of
 from slim_envs.demos.staging import is_kept
-from slim_envs.evaluation.runner import write_json_atomic, load_episodes
+from slim_envs.evaluation.runner import load_episodes
+from slim_envs.spec import ACTION_DIM, PROPRIO_DIM
 
 PERCENTILES = (1.0, 99.0)
 STATS_FILE = "stats.json"
@@ -29,32 +36,76 @@ def _array_stats(data: np.ndarray) -> dict:
             "min": data.min(0).tolist(), "max": data.max(0).tolist()}
 
 
+class BrokenDemoFile(ValueError):
+    """A demo file whose contents info cannot use; the message says why."""
+
+
 def collect(directory: str) -> dict:
     root = Path(directory)
-    files, actions, proprio = {}, [], []
+    files, broken, actions, proprio = {}, {}, [], []
     for path in demo_files(root):
-        with open_demo_file(path) as f:
+        try:
+            entry, file_actions, file_proprio = _read_file(root, path)
+        except BrokenDemoFile as exc:
+            broken[path.name] = str(exc)
+            continue
+        files[path.name] = entry
+        actions += file_actions
+        proprio += file_proprio
+    if not sum(len(a) for a in actions):
+        reasons = "; ".join(f"{name}: {why}" for name, why in broken.items()) or "no demos in any file"
+        raise ValueError(f"no readable demo in {root} ({reasons}); `slim-envs demos verify {root}` checks each file")
+    all_actions, all_proprio = np.concatenate(actions), np.concatenate(proprio)
+    return {"files": files, "broken": broken, "demos": sum(f["demos"] for f in files.values()),
+            "steps": int(len(all_actions)), "bytes": sum(f["bytes"] for f in files.values()),
+            "action": _array_stats(all_actions), "proprio": _array_stats(all_proprio)}
+
+
+def _read_file(root: Path, path: Path) -> tuple[dict, list[np.ndarray], list[np.ndarray]]:
+    """(the file's table entry, its demos' actions, their proprio), or BrokenDemoFile saying why not."""
+    try:
+        f = open_demo_file(path)
+    except ValueError as exc:
+        raise BrokenDemoFile(str(exc).split(": ", 1)[-1]) from None
+    try:
+        with f:
+            if "data" not in f:
+                raise BrokenDemoFile("missing group 'data'")
             data = f["data"]
             names = layout.sorted_demo_names(data.keys())
-            lengths = [int(data[n]["actions"].shape[0]) for n in names]
+            actions, proprio = [], []
             for n in names:
-                actions.append(data[n]["actions"][()])
-                proprio.append(data[n]["obs/proprio"][()])
-            env_args = json.loads(data.attrs["env_args"])
+                actions.append(_finite(data[n]["actions"][()], f"{n}/actions", ACTION_DIM))
+                proprio.append(_finite(data[n]["obs/proprio"][()], f"{n}/obs/proprio", PROPRIO_DIM))
+            env_kwargs = json.loads(data.attrs["env_args"])["env_kwargs"]
+            task, condition, image_size = env_kwargs["task"], env_kwargs["condition"], env_kwargs["image_size"]
+            rerendered = "rerendered_from" in json.loads(data.attrs["env_args"])
             codec = codec_of(data[names[0]]) if names else "-"
-        size = path.stat().st_size
-        files[path.name] = {
-            "task": env_args["env_kwargs"]["task"], "condition": env_args["env_kwargs"]["condition"],
-            "image_size": env_args["env_kwargs"]["image_size"], "image_codec": codec, "demos": len(names), "steps": int(sum(lengths)),
-            "length": {"min": int(min(lengths)), "median": float(np.median(lengths)), "max": int(max(lengths))}
-            if lengths else None,
-            "bytes": size, "bytes_per_demo": size // max(1, len(names)), "bytes_per_step": size // max(1, sum(lengths)),
-            "expert": None if "rerendered_from" in env_args else _attempts(root, path),
-        }
-    all_actions, all_proprio = np.concatenate(actions), np.concatenate(proprio)
-    return {"files": files, "demos": sum(f["demos"] for f in files.values()), "steps": int(len(all_actions)),
-            "bytes": sum(f["bytes"] for f in files.values()),
-            "action": _array_stats(all_actions), "proprio": _array_stats(all_proprio)}
+    except BrokenDemoFile:
+        raise
+    except KeyError as exc:   # h5py and JSON both say which name is missing
+        raise BrokenDemoFile(f"missing {exc.args[0] if exc.args else 'an entry'}") from None
+    except (OSError, ValueError, TypeError, IndexError) as exc:
+        raise BrokenDemoFile(f"unreadable ({type(exc).__name__}: {exc})") from None
+    lengths = [len(a) for a in actions]
+    size = path.stat().st_size
+    entry = {
+        "task": task, "condition": condition, "image_size": image_size, "image_codec": codec,
+        "demos": len(names), "steps": int(sum(lengths)),
+        "length": {"min": int(min(lengths)), "median": float(np.median(lengths)), "max": int(max(lengths))}
+        if lengths else None,
+        "bytes": size, "bytes_per_demo": size // max(1, len(names)), "bytes_per_step": size // max(1, sum(lengths)),
+        "expert": None if rerendered else _attempts(root, path),
+    }
+    return entry, actions, proprio
+
+
+def _finite(arr: np.ndarray, where: str, dim: int) -> np.ndarray:
+    if arr.ndim != 2 or arr.shape[1] != dim:
+        raise BrokenDemoFile(f"{where} has shape {arr.shape}, expected (T, {dim})")
+    if not np.all(np.isfinite(arr)):
+        raise BrokenDemoFile(f"{where} holds NaN or infinity")
+    return arr
 
 
 def _attempts(root: Path, path: Path) -> dict | None:
@@ -71,7 +122,11 @@ def write_stats(directory: str, info: dict) -> Path:
     path = Path(directory) / STATS_FILE
     stats = {"action": info["action"], "proprio": info["proprio"], "demos": info["demos"], "steps": info["steps"],
              "files": sorted(info["files"])}
-    write_json_atomic(path, stats)
+    # allow_nan=False: a NaN would be written as a bare NaN token, which is not JSON and poisons a normaliser.
+    text = json.dumps(stats, indent=1, allow_nan=False)
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(text + "\n")
+    os.replace(tmp, path)
     return path
 
 
@@ -80,11 +135,17 @@ def text(info: dict) -> str:
              "|---|---|---|---|---|---|---|---|---|"]
     for name, f in info["files"].items():
         ln = f["length"]
+        if ln is None:
+            lines.append(f"| {name} | 0 | 0 | - | - | {_size(f['bytes'])} | - | - | - |")
+            continue
         expert = f"{100 * f['expert']['success_rate']:.0f}% of {f['expert']['attempts']}" if f["expert"] else "-"
         lines.append(f"| {name} | {f['demos']} | {f['steps']} | {ln['min']}/{ln['median']:g}/{ln['max']} | "
                      f"{f['image_size']} px {f['image_codec']} | {_size(f['bytes'])} | {_size(f['bytes_per_demo'])} | "
                      f"{_size(f['bytes_per_step'])} | {expert} |")
-    lines.append(f"\ntotal: {info['demos']} demos, {info['steps']} steps, {_size(info['bytes'])}")
+    for name, why in info.get("broken", {}).items():
+        lines.append(f"| {name} | left out: {why} | | | | | | | |")
+    lines.append(f"\ntotal: {info['demos']} demos, {info['steps']} steps, {_size(info['bytes'])}"
+                 + (f"; {len(info['broken'])} file(s) left out (see `slim-envs demos verify`)" if info.get("broken") else ""))
     a = info["action"]
     lines.append("action percentiles (p1 .. p99) per dimension:")
     names = ("dx", "dy", "dz", "rx", "ry", "rz", "grip")

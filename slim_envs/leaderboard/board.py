@@ -1,6 +1,7 @@
-"""The board as data: ranked entries (whole protocol, current assets) and entries shown apart (partial
-grids, off-protocol observations or other assets), each with its statistics. Every output format is
-built from this, so show, render and JSON agree."""
+"""The board as data: ranked entries (whole protocol, current assets, action logs for every episode),
+entries shown apart (partial grids, off-protocol observations or other assets) and unverifiable entries
+(no action logs, so no replay can check a single score; listed last, never ranked), each with its
+statistics. Every output format is built from this, so show, render and JSON agree."""
 from __future__ import annotations
 
 import dataclasses
@@ -42,6 +43,7 @@ class Row:
 class Board:
     ranked: list[Row]
     apart: list[Row]
+    unverifiable: list[Row] = dataclasses.field(default_factory=list)
 
     @property
     def conditions(self) -> tuple[str, ...]:
@@ -53,7 +55,12 @@ class Board:
 
     def as_dict(self) -> dict:
         return {"protocol_version": protocol.PROTOCOL_VERSION, "ranked": [r.as_dict() for r in self.ranked],
-                "shown_apart": [r.as_dict() for r in self.apart]}
+                "shown_apart": [r.as_dict() for r in self.apart],
+                "unverifiable": [r.as_dict() for r in self.unverifiable]}
+
+    @property
+    def not_ranked(self) -> list[Row]:
+        return self.apart + self.unverifiable
 
 
 def _order(rows: list[Row]) -> list[Row]:
@@ -64,11 +71,12 @@ def _order(rows: list[Row]) -> list[Row]:
 def build_board(entries: list[Entry]) -> Board:
     rows = [Row(None, e, summarize(e.scores, e.grid)) for e in entries]
     ranked = _order([r for r in rows if r.entry.ranked])
-    apart = _order([r for r in rows if not r.entry.ranked])
+    apart = _order([r for r in rows if not r.entry.ranked and r.entry.has_action_logs])
+    unverifiable = _order([r for r in rows if not r.entry.has_action_logs])
     numbered, rank = [], 0
     for i, row in enumerate(ranked):
         # Competition ranking: equal progress shares a rank (1, 2, 2, 4).
         if i == 0 or row.summary.overall != ranked[i - 1].summary.overall:
             rank = i + 1
         numbered.append(dataclasses.replace(row, rank=rank))
-    return Board(ranked=numbered, apart=apart)
+    return Board(ranked=numbered, apart=apart, unverifiable=unverifiable)

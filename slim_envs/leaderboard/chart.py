@@ -27,7 +27,7 @@ def write_chart(board: Board, path: Path) -> Path:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    rows = [(r, True) for r in board.ranked] + [(r, False) for r in board.apart]
+    rows = [(r, True) for r in board.ranked] + [(r, False) for r in board.not_ranked]
     rows = rows[:MAX_BARS]
     groups = ["overall", *board.conditions]
     with matplotlib.rc_context({"text.parse_math": False, "font.size": 10}):

@@ -39,17 +39,26 @@ def _non_negative(text: str) -> float:
 
 @_database_errors
 def cmd_submit(args) -> int:
+    from slim_envs.leaderboard.names import check_name, check_notes
     from slim_envs.leaderboard.stats import summarize
     from slim_envs.leaderboard.storage import insert_submission
     from slim_envs.leaderboard.validate import load_results, validate_results
+    # Checked first: a refused name costs the submitter nothing, not a full validation.
+    notes = check_notes(args.notes or "")
+    if args.name is not None:
+        check_name(args.name)
     results, results_dir = load_results(args.results)
     sub = validate_results(results, results_dir, allow_partial=args.allow_partial)
     policy = results["policy"]
     name = args.name or str(policy.get("name") or policy.get("spec") or "unnamed")
+    try:
+        name = check_name(name)
+    except ValueError as exc:
+        raise ValueError(f"{exc} (taken from the policy's metadata; give another with --name)") from None
     from slim_envs.leaderboard.storage import DuplicateSubmission
     with _database(args) as engine:
         try:
-            entry_id = insert_submission(engine, sub, name=name, notes=args.notes or "",
+            entry_id = insert_submission(engine, sub, name=name, notes=notes,
                                          model_size_m=args.model_size_m, latency_ms=args.latency_ms)
         except DuplicateSubmission as exc:
             if not args.if_new:
@@ -60,7 +69,8 @@ def cmd_submit(args) -> int:
     print(f"stored entry {entry_id} {name!r}: overall progress {s.overall:.1f} "
           f"[95% CI {s.overall_ci[0]:.1f}, {s.overall_ci[1]:.1f}] over {len(sub.episodes)} episodes"
           + (" (privileged observations)" if sub.uses_privileged else "")
-          + (", with action logs (run `verify` to replay them)" if sub.action_logs else ", without action logs"))
+          + (", with action logs (run `verify` to replay them)" if sub.action_logs else
+             ", without action logs: listed as unverifiable, not ranked (re-run eval with --record-actions)"))
     if sub.deviations:
         print("shown apart from the ranked board: " + "; ".join(sub.deviations))
     return 0
@@ -114,8 +124,8 @@ def add_leaderboard_parser(subparsers) -> None:
 
     s = sub.add_parser("submit", help="validate a results.json against the protocol and store it")
     s.add_argument("results", help="OUT/results.json of `slim-envs eval` (or the OUT directory)")
-    s.add_argument("--name", help="entry name (default: the policy's name)")
-    s.add_argument("--notes", default="", help="free text shown with the entry")
+    s.add_argument("--name", help="entry name, one line of at most 64 characters (default: the policy's name)")
+    s.add_argument("--notes", default="", help="free text shown with the entry, one line of at most 500 characters")
     s.add_argument("--model-size-m", type=_non_negative,
                    help="model size, millions of parameters (default: the policy metadata's \"parameters\", "
                         "when it reports them)")

@@ -12,7 +12,7 @@ from pathlib import Path
 from slim_envs import protocol
 from slim_envs.leaderboard.board import Board
 from slim_envs.leaderboard.chart import write_chart
-from slim_envs.leaderboard.tables import LEGEND, columns, format_markdown
+from slim_envs.leaderboard.tables import LEGEND, UNVERIFIABLE_TITLE, cell_text, columns, format_markdown
 
 HTML_NAME, MD_NAME, PNG_NAME = "index.html", "leaderboard.md", "leaderboard.png"
 DEFAULT_DIR = Path(__file__).resolve().parents[2] / "leaderboard"
@@ -45,19 +45,19 @@ def _table(board: Board, rows, apart: bool, table_id: str) -> str:
 
 
 def _task_table(board: Board) -> str:
-    rows = board.ranked + board.apart
+    rows = board.ranked + board.not_ranked
     head = '<th>id</th><th class="name">name</th>' + "".join(f"<th>{html.escape(t)}</th>" for t in board.tasks)
     body = []
     for r in rows:
         cells = "".join(f"<td>{r.summary.by_task[t]:.1f}</td>" if t in r.summary.by_task else "<td>-</td>"
                         for t in board.tasks)
-        body.append(f'<tr><td>{r.entry.id}</td><td class="name">{html.escape(r.entry.name)}</td>{cells}</tr>')
+        body.append(f'<tr><td>{r.entry.id}</td><td class="name">{html.escape(cell_text(r.entry.name))}</td>{cells}</tr>')
     return f'<table id="by-task"><thead><tr>{head}</tr></thead><tbody>{"".join(body)}</tbody></table>'
 
 
 def _notes(board: Board) -> str:
-    items = [f"<li>#{r.entry.id} {html.escape(r.entry.name)}: {html.escape(r.entry.notes)}</li>"
-             for r in board.ranked + board.apart if r.entry.notes]
+    items = [f"<li>#{r.entry.id} {html.escape(cell_text(r.entry.name))}: {html.escape(cell_text(r.entry.notes, 500))}</li>"
+             for r in board.ranked + board.not_ranked if r.entry.notes]
     return f"<h2>Notes</h2><ul>{''.join(items)}</ul>" if items else ""
 
 
@@ -65,6 +65,9 @@ def html_page(board: Board, chart_name: str = PNG_NAME) -> str:
     when = dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     ranked = _table(board, board.ranked, False, "ranked") if board.ranked else "<p>No ranked entries yet.</p>"
     apart = ("<h2>Shown apart (not ranked)</h2>" + _table(board, board.apart, True, "apart")) if board.apart else ""
+    if board.unverifiable:
+        apart += (f"<h2>{html.escape(UNVERIFIABLE_TITLE)}</h2>"
+                  + _table(board, board.unverifiable, True, "unverifiable"))
     legend = html.escape(LEGEND) + " Rows tinted orange used privileged observations."
     return f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>slim-bench leaderboard</title>

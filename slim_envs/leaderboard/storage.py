@@ -45,8 +45,9 @@ class Entry:
 
     @property
     def ranked(self) -> bool:
-        """On the ranked board: the whole protocol, on the current assets."""
-        return not self.partial and self.assets_match
+        """On the ranked board: the whole protocol, on the current assets, every episode with an action log
+        (replayable by verify: without logs any score could have been typed in, aggregate and all)."""
+        return not self.partial and self.assets_match and self.has_action_logs
 
 
 def _now() -> str:

@@ -8,6 +8,10 @@ import re
 from slim_envs.leaderboard.board import PRIVILEGED_MARK, Board, Row
 
 DASH = "-"
+UNVERIFIABLE_TITLE = "Unverifiable (no action logs: no score can be replayed; not ranked)"
+# Display bounds for stored text: submit refuses longer names and notes, but a board written by an older
+# version (or straight into the database) must still print one short line per cell.
+MAX_CELL_CHARS = 80
 LEGEND = (f"{PRIVILEGED_MARK}: the policy used privileged observations (object poses), which learned policies "
           "must not. Progress = 100 x mean trial score; [lo, hi] is a 95% bootstrap interval resampling trials "
           "(all conditions of a trial together). replay: whether `slim-envs leaderboard verify` reproduced "
@@ -23,7 +27,7 @@ def columns(board: Board, apart: bool) -> list[tuple[str, callable]]:
     escaped by each output format."""
     cols = [("rank", lambda r: DASH if r.rank is None else str(r.rank)),
             ("id", lambda r: str(r.entry.id)),
-            ("name", lambda r: r.entry.name),
+            ("name", lambda r: cell_text(r.entry.name)),
             (PRIVILEGED_MARK, lambda r: PRIVILEGED_MARK if r.entry.uses_privileged else ""),
             ("overall [95% CI]", lambda r: f"{r.summary.overall:.1f} [{r.summary.overall_ci[0]:.1f}, "
                                            f"{r.summary.overall_ci[1]:.1f}]")]
@@ -34,8 +38,21 @@ def columns(board: Board, apart: bool) -> list[tuple[str, callable]]:
              ("episodes", lambda r: f"{len(r.entry.scores)}" + (f" ({r.entry.errored} err)" if r.entry.errored else "")),
              ("replay", Row.replay)]
     if apart:
-        cols.append(("shown apart because", lambda r: "; ".join(r.entry.deviations)))
+        cols.append(("shown apart because", lambda r: cell_text("; ".join(apart_reasons(r)), 200)))
     return cols
+
+
+def cell_text(text, limit: int = MAX_CELL_CHARS) -> str:
+    """``text`` on one line, control characters shown as spaces, cut to ``limit`` characters."""
+    flat = " ".join("".join(ch if ch.isprintable() else " " for ch in str(text)).split())
+    return flat if len(flat) <= limit else flat[: limit - 3] + "..."
+
+
+def apart_reasons(row: Row) -> list[str]:
+    reasons = list(row.entry.deviations)
+    if not row.entry.has_action_logs:
+        reasons.append("unverifiable: no action logs")
+    return reasons
 
 
 def _text_section(board: Board, rows: list[Row], apart: bool) -> list[str]:
@@ -48,13 +65,16 @@ def _text_section(board: Board, rows: list[Row], apart: bool) -> list[str]:
 
 
 def format_text(board: Board) -> str:
-    if not board.ranked and not board.apart:
+    if not board.ranked and not board.not_ranked:
         return "the leaderboard is empty; add an entry with `slim-envs leaderboard submit OUT/results.json`"
     out = ["Ranked (whole protocol, current assets):"]
     out += _text_section(board, board.ranked, False) if board.ranked else ["  (none yet)"]
     if board.apart:
         out += ["", "Shown apart (partial grid, off-protocol observations or other assets; not ranked):"]
         out += _text_section(board, board.apart, True)
+    if board.unverifiable:
+        out += ["", f"{UNVERIFIABLE_TITLE}:"]
+        out += _text_section(board, board.unverifiable, True)
     out += ["", LEGEND]
     return "\n".join(out)
 
@@ -79,7 +99,9 @@ def format_markdown(board: Board) -> str:
     out += _md_section(board, board.ranked, False) if board.ranked else ["No ranked entries yet."]
     if board.apart:
         out += ["", "### Shown apart (not ranked)", ""] + _md_section(board, board.apart, True)
-    notes = [r for r in board.ranked + board.apart if r.entry.notes]
+    if board.unverifiable:
+        out += ["", f"### {UNVERIFIABLE_TITLE}", ""] + _md_section(board, board.unverifiable, True)
+    notes = [r for r in board.ranked + board.not_ranked if r.entry.notes]
     if notes:
         out += ["", "Notes:", ""] + [f"- {r.entry.id} {md_escape(r.entry.name)}: {md_escape(r.entry.notes)}"
                                      for r in notes]
