@@ -7,6 +7,7 @@ from __future__ import annotations
 import dataclasses
 
 from slim_envs import protocol
+from slim_envs.leaderboard.names import MAX_NOTES_CHARS, cell_text
 from slim_envs.leaderboard.stats import Summary, summarize
 from slim_envs.leaderboard.storage import Entry
 
@@ -28,12 +29,14 @@ class Row:
     def as_dict(self) -> dict:
         e, s = self.entry, self.summary
         return {
-            "rank": self.rank, "id": e.id, "name": e.name, "notes": e.notes, "policy": e.policy_spec,
+            "rank": self.rank, "id": e.id, "name": cell_text(e.name), "notes": cell_text(e.notes, MAX_NOTES_CHARS),
+            "policy": cell_text(e.policy_spec, 200),
             "uses_privileged": e.uses_privileged, "overall": s.overall, "overall_ci95": list(s.overall_ci),
             "by_condition": s.by_condition, "by_condition_ci95": {c: list(v) for c, v in s.by_condition_ci.items()},
             "by_task": s.by_task, "grid": s.grid, "episodes": len(e.scores), "errored_episodes": e.errored,
             "model_size_m": e.model_size_m, "latency_ms": e.latency_ms, "partial": e.partial,
             "assets_match": e.assets_match, "shown_apart_because": e.deviations, "replay": self.replay(),
+            "has_action_logs": e.has_action_logs,
             "submitted_at": e.submitted_at, "package_sha256": e.package_sha256, "assets_sha256": e.assets_sha256,
             "mujoco_version": e.mujoco_version,
         }

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from slim_envs.leaderboard.names import cell_text
 from slim_envs.leaderboard.board import Board
 
 MAX_BARS = 8          # entries per group; more would be unreadable
@@ -17,7 +18,7 @@ LABEL_CHARS = 40
 
 
 def _label(row, ranked: bool) -> str:
-    name = row.entry.name if len(row.entry.name) <= LABEL_CHARS else row.entry.name[:LABEL_CHARS - 1] + "…"
+    name = cell_text(row.entry.name, LABEL_CHARS)
     mark = " [P]" if row.entry.uses_privileged else ""
     return f"#{row.entry.id} {name}{mark}" + ("" if ranked else " (not ranked)")
 

@@ -30,3 +30,12 @@ def check_name(name: str) -> str:
 
 def check_notes(notes: str) -> str:
     return check_text("notes", notes, MAX_NOTES_CHARS, empty_ok=True)
+
+
+def cell_text(text, limit: int = MAX_NAME_CHARS) -> str:
+    """Stored text for display: one line, control characters as spaces, cut to ``limit`` characters.
+    Submit refuses longer or multi-line text, but a database written by an older version (or by hand)
+    may hold anything, and every format must still print one short line per cell."""
+    text = str(text)[: limit * 4]   # no need to scan megabytes to show 64 characters
+    flat = " ".join("".join(ch if ch.isprintable() else " " for ch in text).split())
+    return flat if len(flat) <= limit else flat[: limit - 3] + "..."

@@ -12,7 +12,8 @@ from pathlib import Path
 from slim_envs import protocol
 from slim_envs.leaderboard.board import Board
 from slim_envs.leaderboard.chart import write_chart
-from slim_envs.leaderboard.tables import LEGEND, UNVERIFIABLE_TITLE, cell_text, columns, format_markdown
+from slim_envs.leaderboard.names import MAX_NOTES_CHARS, cell_text
+from slim_envs.leaderboard.tables import LEGEND, UNVERIFIABLE_TITLE, columns, format_markdown
 
 HTML_NAME, MD_NAME, PNG_NAME = "index.html", "leaderboard.md", "leaderboard.png"
 DEFAULT_DIR = Path(__file__).resolve().parents[2] / "leaderboard"
@@ -56,7 +57,7 @@ def _task_table(board: Board) -> str:
 
 
 def _notes(board: Board) -> str:
-    items = [f"<li>#{r.entry.id} {html.escape(cell_text(r.entry.name))}: {html.escape(cell_text(r.entry.notes, 500))}</li>"
+    items = [f"<li>#{r.entry.id} {html.escape(cell_text(r.entry.name))}: {html.escape(cell_text(r.entry.notes, MAX_NOTES_CHARS))}</li>"
              for r in board.ranked + board.not_ranked if r.entry.notes]
     return f"<h2>Notes</h2><ul>{''.join(items)}</ul>" if items else ""
 

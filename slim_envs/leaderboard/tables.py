@@ -6,12 +6,11 @@ import json
 import re
 
 from slim_envs.leaderboard.board import PRIVILEGED_MARK, Board, Row
+from slim_envs.leaderboard.names import MAX_NOTES_CHARS, cell_text
 
 DASH = "-"
 UNVERIFIABLE_TITLE = "Unverifiable (no action logs: no score can be replayed; not ranked)"
-# Display bounds for stored text: submit refuses longer names and notes, but a board written by an older
-# version (or straight into the database) must still print one short line per cell.
-MAX_CELL_CHARS = 80
+
 LEGEND = (f"{PRIVILEGED_MARK}: the policy used privileged observations (object poses), which learned policies "
           "must not. Progress = 100 x mean trial score; [lo, hi] is a 95% bootstrap interval resampling trials "
           "(all conditions of a trial together). replay: whether `slim-envs leaderboard verify` reproduced "
@@ -40,12 +39,6 @@ def columns(board: Board, apart: bool) -> list[tuple[str, callable]]:
     if apart:
         cols.append(("shown apart because", lambda r: cell_text("; ".join(apart_reasons(r)), 200)))
     return cols
-
-
-def cell_text(text, limit: int = MAX_CELL_CHARS) -> str:
-    """``text`` on one line, control characters shown as spaces, cut to ``limit`` characters."""
-    flat = " ".join("".join(ch if ch.isprintable() else " " for ch in str(text)).split())
-    return flat if len(flat) <= limit else flat[: limit - 3] + "..."
 
 
 def apart_reasons(row: Row) -> list[str]:
@@ -103,7 +96,8 @@ def format_markdown(board: Board) -> str:
         out += ["", f"### {UNVERIFIABLE_TITLE}", ""] + _md_section(board, board.unverifiable, True)
     notes = [r for r in board.ranked + board.not_ranked if r.entry.notes]
     if notes:
-        out += ["", "Notes:", ""] + [f"- {r.entry.id} {md_escape(r.entry.name)}: {md_escape(r.entry.notes)}"
+        out += ["", "Notes:", ""] + [f"- {r.entry.id} {md_escape(cell_text(r.entry.name))}: "
+                                     f"{md_escape(cell_text(r.entry.notes, MAX_NOTES_CHARS))}"
                                      for r in notes]
     out += ["", LEGEND]   # our own text: its backticks are meant as code
     return "\n".join(out) + "\n"
