@@ -17,7 +17,7 @@ def export_usd(task: str, out: str | Path, *, condition: str = "nominal", trial:
     from pxr import Sdf, Usd, UsdGeom
 
     from slim_envs.env import make
-    from slim_envs.evaluation.episode import _reset_policy
+    from slim_envs.policies.base import adapt
     from slim_envs.policies.spec import load_policy
     from slim_envs import protocol
 
@@ -33,8 +33,8 @@ def export_usd(task: str, out: str | Path, *, condition: str = "nominal", trial:
                                output_directory_root=str(out.parent), verbose=False)
         exporter.update_scene(data=env.physics.data.ptr)
         if steps:
-            policy = load_policy(policy_spec)
-            _reset_policy(policy, ts.observation["instruction"], protocol.policy_seed(task, trial, condition))
+            policy = adapt(load_policy(policy_spec), f"policy spec {policy_spec!r}")
+            policy.reset(ts.observation["instruction"], seed=protocol.policy_seed(task, trial, condition))
             chunk = []
             for _ in range(steps):
                 if not chunk:
