@@ -164,17 +164,19 @@ def write_json_atomic(path: Path, obj) -> None:
     os.replace(tmp, path)
 
 
-def check_run_identity(out: Path, cfg: EvalConfig) -> bool:
-    """Refuse a directory that holds another run's episodes; True when its identity is already written."""
+def check_run_identity(out: Path, cfg, *, write: bool = True) -> None:
+    """Refuse a directory that holds another run's episodes; write this run's identity when it has none
+    (unless ``write`` is off: eval writes it only once the policy has loaded)."""
     ident_path = out / "run.json"
-    if not ident_path.exists():
-        return False
-    old, ident = json.loads(ident_path.read_text()), cfg.run_identity()
-    if old != ident:
-        diff = {k: (old.get(k), v) for k, v in ident.items() if old.get(k) != v}
-        raise ValueError(f"{out} holds episodes of a different run ({diff}); use another --out "
-                         "or delete the directory")
-    return True
+    ident = cfg.run_identity()
+    if ident_path.exists():
+        old = json.loads(ident_path.read_text())
+        if old != ident:
+            diff = {k: (old.get(k), v) for k, v in ident.items() if old.get(k) != v}
+            raise ValueError(f"{out} holds episodes of a different run ({diff}); use another --out "
+                             "or delete the directory")
+    elif write:
+        write_json_atomic(ident_path, ident)
 
 
 def _resume(episodes_path: Path, cfg: EvalConfig) -> dict[str, dict]:
@@ -206,13 +208,12 @@ def run_eval(cfg: EvalConfig, *, show_progress: bool = True) -> dict:
 
 
 def _run_locked(cfg: EvalConfig, out: Path, show_progress: bool) -> dict:
-    identity_written = check_run_identity(out, cfg)
+    check_run_identity(out, cfg, write=False)
     # Ask the policy for its metadata before the episodes: a policy that cannot load (or whose metadata
     # results.json could not hold) fails here, once, before anything is written, and a one-client-at-a-time
     # server is not kept waiting behind the episodes' own connection.
     policy_meta = _policy_metadata(cfg)
-    if not identity_written:
-        write_json_atomic(out / "run.json", cfg.run_identity())
+    check_run_identity(out, cfg)
     episodes_path = out / "episodes.jsonl"
     wanted = {k.as_id(): k for k in cfg.keys()}
     done = _resume(episodes_path, cfg)
