@@ -114,17 +114,19 @@ def _worker_run(key: EpisodeKey) -> dict:
         raise RuntimeError(f"could not load policy {cfg.policy!r}: {exc}") from exc
     video = VideoWriter(Path(cfg.out) / video_relpath(key)) if cfg.video else None
     # An isolated policy times its own calls (and kills a hung process); a thread here would only add a hop.
-    record = run_episode(env, policy, key, replan=cfg.replan, policy_timeout_s=None if cfg.isolate else cfg.policy_timeout_s,
+    timeout_s = None if cfg.isolate else cfg.policy_timeout_s
+    record = run_episode(env, policy, key, replan=cfg.replan, policy_timeout_s=timeout_s,
                          record_actions=cfg.record_actions, frame_callback=video.add if video else None,
                          split=cfg.split)
     if video is not None:
         record["video_path"] = str(video_relpath(key)) if video.close() else None
     if record.get("error"):
         # A failed policy may be left in a broken state (a dead connection, a stuck thread): rebuild it.
+        _WORKER["policy"] = None
         try:
             policy.close()
-        finally:
-            _WORKER["policy"] = None
+        except Exception:   # noqa: BLE001 - a broken policy may fail to close too; it is dropped either way
+            pass
     actions = record.pop("_actions", None)
     if actions is not None:
         rel = Path("actions") / key.task / key.condition / f"{key.trial:03d}.npy"
