@@ -1,11 +1,13 @@
-"""The board as data: ranked entries (whole protocol, current assets) and entries shown apart (partial
-grids, off-protocol observations or other assets), each with its statistics. Every output format is
-built from this, so show, render and JSON agree."""
+"""The board as data: ranked entries (whole protocol, current assets, action logs for every episode),
+entries shown apart (partial grids, off-protocol observations or other assets) and unverifiable entries
+(no action logs, so no replay can check a single score; listed last, never ranked), each with its
+statistics. Every output format is built from this, so show, render and JSON agree."""
 from __future__ import annotations
 
 import dataclasses
 
 from slim_envs import protocol
+from slim_envs.leaderboard.names import MAX_NOTES_CHARS, cell_text
 from slim_envs.leaderboard.stats import Summary, summarize
 from slim_envs.leaderboard.storage import Entry
 
@@ -27,12 +29,14 @@ class Row:
     def as_dict(self) -> dict:
         e, s = self.entry, self.summary
         return {
-            "rank": self.rank, "id": e.id, "name": e.name, "notes": e.notes, "policy": e.policy_spec,
+            "rank": self.rank, "id": e.id, "name": cell_text(e.name), "notes": cell_text(e.notes, MAX_NOTES_CHARS),
+            "policy": cell_text(e.policy_spec, 200),
             "uses_privileged": e.uses_privileged, "overall": s.overall, "overall_ci95": list(s.overall_ci),
             "by_condition": s.by_condition, "by_condition_ci95": {c: list(v) for c, v in s.by_condition_ci.items()},
             "by_task": s.by_task, "grid": s.grid, "episodes": len(e.scores), "errored_episodes": e.errored,
             "model_size_m": e.model_size_m, "latency_ms": e.latency_ms, "partial": e.partial,
             "assets_match": e.assets_match, "shown_apart_because": e.deviations, "replay": self.replay(),
+            "has_action_logs": e.has_action_logs,
             "submitted_at": e.submitted_at, "package_sha256": e.package_sha256, "assets_sha256": e.assets_sha256,
             "mujoco_version": e.mujoco_version,
         }
@@ -42,6 +46,7 @@ class Row:
 class Board:
     ranked: list[Row]
     apart: list[Row]
+    unverifiable: list[Row] = dataclasses.field(default_factory=list)
 
     @property
     def conditions(self) -> tuple[str, ...]:
@@ -53,7 +58,12 @@ class Board:
 
     def as_dict(self) -> dict:
         return {"protocol_version": protocol.PROTOCOL_VERSION, "ranked": [r.as_dict() for r in self.ranked],
-                "shown_apart": [r.as_dict() for r in self.apart]}
+                "shown_apart": [r.as_dict() for r in self.apart],
+                "unverifiable": [r.as_dict() for r in self.unverifiable]}
+
+    @property
+    def not_ranked(self) -> list[Row]:
+        return self.apart + self.unverifiable
 
 
 def _order(rows: list[Row]) -> list[Row]:
@@ -64,11 +74,12 @@ def _order(rows: list[Row]) -> list[Row]:
 def build_board(entries: list[Entry]) -> Board:
     rows = [Row(None, e, summarize(e.scores, e.grid)) for e in entries]
     ranked = _order([r for r in rows if r.entry.ranked])
-    apart = _order([r for r in rows if not r.entry.ranked])
+    apart = _order([r for r in rows if not r.entry.ranked and r.entry.has_action_logs])
+    unverifiable = _order([r for r in rows if not r.entry.has_action_logs])
     numbered, rank = [], 0
     for i, row in enumerate(ranked):
         # Competition ranking: equal progress shares a rank (1, 2, 2, 4).
         if i == 0 or row.summary.overall != ranked[i - 1].summary.overall:
             rank = i + 1
         numbered.append(dataclasses.replace(row, rank=rank))
-    return Board(ranked=numbered, apart=apart)
+    return Board(ranked=numbered, apart=apart, unverifiable=unverifiable)

@@ -47,8 +47,11 @@ class Entry:
 
     @property
     def ranked(self) -> bool:
-        """On the ranked board: the whole protocol of the current version, on the current assets."""
-        return not self.partial and self.assets_match and self.protocol_version == protocol.PROTOCOL_VERSION
+        """On the ranked board: the whole protocol of the current version, on the current assets, every
+        episode with an action log (replayable by verify: without logs any score could have been typed in,
+        aggregate and all)."""
+        return (not self.partial and self.assets_match and self.has_action_logs
+                and self.protocol_version == protocol.PROTOCOL_VERSION)
 
 
 def _now() -> str:
