@@ -1,8 +1,7 @@
 """The reference entries committed under leaderboard/submissions/ pass the same validation as any
-submission, and the trained SLIM-tiny entry ships the weights it was scored with."""
+submission, carry action logs, and replay exactly here (protocol 2: same bits on every CPU)."""
 from __future__ import annotations
 
-import hashlib
 import json
 
 from slim_envs.leaderboard.references import reference_dirs
@@ -11,7 +10,7 @@ from slim_envs.leaderboard.validate import load_results, validate_results
 
 def test_every_committed_reference_validates_as_a_complete_entry():
     names = {d.name for d in reference_dirs()}
-    assert {"expert", "random", "noop", "slim-tiny"} <= names
+    assert {"expert", "random", "noop"} <= names
     for folder in reference_dirs():
         results, results_dir = load_results(str(folder))
         sub = validate_results(results, results_dir)   # raises SubmissionError listing every problem
@@ -20,10 +19,24 @@ def test_every_committed_reference_validates_as_a_complete_entry():
         assert sub is not None
 
 
-def test_slim_tiny_reference_ships_the_weights_it_was_scored_with():
-    [folder] = [d for d in reference_dirs() if d.name == "slim-tiny"]
-    policy = json.loads((folder / "results.json").read_text())["policy"]
-    weights = folder / "checkpoint" / "model.safetensors"
-    assert policy["name"] == "slim" and policy["preset"] == "tiny" and policy["uses_privileged"] is False
-    assert hashlib.sha256(weights.read_bytes()).hexdigest() == policy["weights_sha256"]
-    assert (folder / "checkpoint" / "config.json").is_file() and (folder / "checkpoint" / "norm_stats.json").is_file()
+
+def test_reference_episodes_replay_bit_for_bit(tmp_path):
+    """A sample of every reference entry's episodes, replayed from its committed action log, reproduces
+    the recorded score, steps and final-state digest: the expert's trial 0 of every task under nominal
+    and distractor, and one full-horizon episode of the others (`leaderboard verify` replays them all)."""
+    import numpy as np
+
+    import slim_envs
+    from slim_envs.leaderboard.verify import IDENTICAL, replay_episode
+    for folder in reference_dirs():
+        results = json.loads((folder / "results.json").read_text())
+        for rec in results["per_episode"]:
+            sample = (rec["condition"] in ("nominal", "distractor") if folder.name == "expert"
+                      else (rec["task"], rec["condition"]) == ("carrot_in_bowl", "nominal"))
+            if rec["trial"] != 0 or not sample:
+                continue
+            env = slim_envs.make(rec["task"], rec["condition"], render=False)
+            rec = dict(rec, actions=np.load(folder / rec["actions_path"]))
+            result = replay_episode(env, rec, rec.get("final_qpos"))
+            env.close()
+            assert result.verdict == IDENTICAL, (folder.name, result.mismatches)

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import abc
 import inspect
-import json
 import math
 from typing import Any, Mapping
 
