@@ -72,12 +72,23 @@ def test_remote_expert_scores_like_the_in_process_expert(tmp_path):
 def test_a_server_that_dies_mid_run_errors_those_episodes_and_the_run_finishes(tmp_path):
     server = _Server("tests.helpers.bad_policies:slow_noop")
     import threading
-    killer = threading.Timer(1.5, server.kill)
+    import time
+    stop = threading.Event()
+
+    def kill_once_running():
+        # Mid-run: after the policy has loaded and its metadata is read (run.json is written then), not
+        # at a fixed time, which on a loaded machine could fall before the policy process is up.
+        while not stop.is_set() and not (tmp_path / "run.json").exists():
+            time.sleep(0.05)
+        time.sleep(0.5)
+        server.kill()
+
+    killer = threading.Thread(target=kill_once_running, daemon=True)
     killer.start()
     try:
         res = run_eval(_cfg(tmp_path, server.url, trials=2, policy_timeout_s=5.0), show_progress=False)
     finally:
-        killer.cancel()
+        stop.set()
         server.kill()
     assert len(res["per_episode"]) == 2
     assert all(r["error"] and r["score"] == 0.0 for r in res["per_episode"])
