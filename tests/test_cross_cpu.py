@@ -14,7 +14,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-import numpy as np
+from slim_envs.evaluation.provenance import machine_fingerprint
 
 HELPER = Path(__file__).parent / "helpers" / "episode_digests.py"
 # Core types and the CPU flags their kernels need (a type this CPU cannot execute is skipped).
@@ -33,10 +33,6 @@ def _cpu_flags() -> set[str]:
     return set()
 
 
-def _dispatched_numpy_features() -> list[str]:
-    return list(np.show_config(mode="dicts").get("SIMD Extensions", {}).get("found", []))
-
-
 def _digests(extra_env: dict[str, str]) -> dict:
     env = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_CORETYPE", "NPY_DISABLE_CPU_FEATURES")}
     env.update(extra_env)
@@ -52,7 +48,7 @@ def test_digests_are_identical_across_blas_kernels_and_numpy_cpu_features():
     flags = _cpu_flags()
     settings = [{}]
     settings += [{"OPENBLAS_CORETYPE": name} for name, need in CORE_TYPES.items() if need <= flags][:3]
-    features = _dispatched_numpy_features()
+    features = machine_fingerprint()["numpy_simd_found"]   # numpy's dispatched SIMD levels on this CPU
     if features:
         settings.append({"NPY_DISABLE_CPU_FEATURES": " ".join(features)})
     assert len(settings) >= 5, f"too few settings to compare on this CPU: {settings}"
