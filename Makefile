@@ -23,7 +23,7 @@ $(STAMP): pyproject.toml scripts/setup_system.sh
 	touch $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/slim-envs eval --policy $(POLICY) --tasks all --conditions all --trials $(TRIALS) --workers $(WORKERS) --out $(OUT)
+	$(BIN)/slim-envs eval --policy $(POLICY) --tasks all --conditions all --trials $(TRIALS) --workers $(WORKERS) --record-actions --out $(OUT)
 	$(BIN)/slim-envs leaderboard submit $(OUT)/results.json --name $(POLICY) --if-new $(if $(filter 10,$(TRIALS)),,--allow-partial)
 	$(BIN)/slim-envs leaderboard show
 	$(BIN)/slim-envs leaderboard render
