@@ -172,19 +172,19 @@ TINY = _register(SlimConfig(
 
 # Learns inside one working session of the 2-core development CPU (see slim_policy.train.config's ``cpu``
 # recipe): a from-scratch conv encoder (a locality prior; SLIM-tiny's 2-block ViT at 64 px left the policy
-# leaning on proprio), total stride 8, the tiny preset's d=128 2-block trunk and MiniLM language encoder.
-# 64-px views, because larger ones did not pay here (benchmarks/bench_train.py, cpu preset, batch 32, 1
-# thread, load ~3-5 from other jobs): Stage 2 21.0 samples/s at 64 px against 7.6 at 80 px (a Stage-2
-# step alone: 1.6 s at 64, 3.9 s at 80, 4.3 s at 96 px; 2.3 s at 96 px with stride 16), so in a fixed hour
-# 64 px sees ~2.5x the samples, and samples seen, not capacity, is what held SLIM-tiny back.
+# leaning on proprio), the tiny preset's d=128 2-block trunk and MiniLM language encoder, 64-px views.
+# Total stride 16 (a 4 x 4 cell grid per view): the trunk, not the conv net, is most of a step's cost, and
+# it grows with the token count. Stage-2 step, batch 32, 2 threads, synthetic batch (/tmp profile in the
+# issue-16 note): stride 8 (257 observation tokens) 700 ms, stride 16 (65 tokens) 283 ms; 48-px views at
+# stride 8, 394 ms. Larger views did not pay here either (80 px: 2.6x slower per sample than 64 at stride 8).
 CPU = _register(SlimConfig(
     name="cpu",
-    vision=VisionConfig(kind="conv", image_size=64, patch_size=8, width=128, depth=1, heads=1, pos_grid=1,
+    vision=VisionConfig(kind="conv", image_size=64, patch_size=16, width=128, depth=1, heads=1, pos_grid=1,
                         norm_groups=8),
     language=LanguageConfig(encoder="all-minilm-l6-v2", dim=384, max_tokens=16),
     trunk=TrunkConfig(width=128, depth=2, heads=4),
     num_action_registers=2,
-    max_obs_positions=1 + 2 * 2 * 64,             # state + 2 views x 8 x 8 cells, current and future
+    max_obs_positions=1 + 2 * 2 * 16,             # state + 2 views x 4 x 4 cells, current and future
     head_hidden=256,
 ))
 

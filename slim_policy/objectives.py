@@ -30,8 +30,10 @@ class Batch:
     future_images: torch.Tensor | None = None   # (B, V, 3, S, S) views at t+H (Stage 1 only)
     action_mask: torch.Tensor | None = None     # (B, H) bool, True = a real action; False = padding past the
                                                 # demo's end, left out of the flow-matching loss
-    tau: torch.Tensor | None = None             # (B,) pre-drawn flow times (else drawn from the generator)
-    noise: torch.Tensor | None = None           # (B, H, A) pre-drawn eps (else drawn from the generator)
+    tau: torch.Tensor | None = None             # (B,) pre-drawn flow times (else drawn from the generator);
+                                                # (K, B) in Stage 2: K flow samples per observation
+    noise: torch.Tensor | None = None           # (B, H, A) pre-drawn eps (else drawn from the generator);
+                                                # (K, B, H, A) with a (K, B) tau
 
 
 def flow_matching_loss(model: SlimModel, objective: str, latent: torch.Tensor, batch: Batch,
@@ -44,11 +46,32 @@ def flow_matching_loss(model: SlimModel, objective: str, latent: torch.Tensor, b
     noise = noise.to(actions.dtype)
     _, act_out = model(objective, latent, batch.proprio, interpolate(actions, noise, tau), tau,
                        batch.lang, batch.lang_mask, future)
-    err = (model.velocity(act_out).float() - target_velocity(actions, noise).float()).pow(2)   # (B, H, A)
     if batch.action_mask is None:
-        return err.mean()
-    mask = batch.action_mask.to(err.dtype)[..., None]                                   # (B, H, 1)
-    per_sample = (err * mask).sum((1, 2)) / (mask.sum((1, 2)) * err.shape[-1]).clamp_min(1.0)   # (B,)
+        return (model.velocity(act_out).float() - target_velocity(actions, noise).float()).pow(2).mean()
+    return masked_velocity_error(model.velocity(act_out), actions, noise, batch.action_mask).mean()
+
+
+def masked_velocity_error(velocity: torch.Tensor, actions: torch.Tensor, noise: torch.Tensor,
+                          action_mask: torch.Tensor | None) -> torch.Tensor:
+    """(B,) per-sample mean squared velocity error over the real (unpadded) actions."""
+    err = (velocity.float() - target_velocity(actions, noise).float()).pow(2)           # (B, H, A)
+    if action_mask is None:
+        return err.mean((1, 2))
+    mask = action_mask.to(err.dtype)[..., None]                                         # (B, H, 1)
+    return (err * mask).sum((1, 2)) / (mask.sum((1, 2)) * err.shape[-1]).clamp_min(1.0)
+
+
+def multi_sample_policy_loss(model: SlimModel, latent: torch.Tensor, batch: Batch) -> torch.Tensor:
+    """Policy flow matching with K (tau, eps) draws per observation: the observation stream runs once
+    (``build_cache``; in the policy branch no observation row sees an action, so this is the same function
+    as the joint pass) and only the small action stream runs K times. Same expectation as K = 1, with
+    less variance per observation for little extra compute. Mean over samples of a per-sample mean."""
+    tau, noise, actions = batch.tau, batch.noise.to(batch.actions.dtype), batch.actions   # (K, B), (K, B, H, A)
+    cache = model.build_cache(latent, batch.proprio, batch.lang, batch.lang_mask)
+    per_sample = torch.stack([
+        masked_velocity_error(model.cached_velocity(cache, interpolate(actions, noise[k], tau[k]), tau[k]),
+                              actions, noise[k], batch.action_mask)
+        for k in range(tau.shape[0])])                                                  # (K, B)
     return per_sample.mean()
 
 
@@ -91,5 +114,8 @@ def stage1_loss(model: SlimModel, ema: EmaEncoder | None, batch: Batch,
 
 def stage2_loss(model: SlimModel, batch: Batch, generator: torch.Generator | None) -> dict[str, torch.Tensor]:
     latent = model.encode_views(batch.images)                                           # (B, Nc, Dv)
-    loss = flow_matching_loss(model, "policy", latent, batch, generator)
+    if batch.tau is not None and batch.tau.dim() == 2:                                  # (K, B) draws
+        loss = multi_sample_policy_loss(model, latent, batch)
+    else:
+        loss = flow_matching_loss(model, "policy", latent, batch, generator)
     return {"loss": loss, "policy": loss.detach()}

@@ -20,8 +20,9 @@ def _one_thread():
 
 
 def _hash_cpu(**vision):
+    # The cpu preset's encoder at stride 8 unless told otherwise: these tests pin the grid they reason about.
     cfg = get_config("cpu")
-    v = dataclasses.replace(cfg.vision, **vision)
+    v = dataclasses.replace(cfg.vision, **{"patch_size": 8, **vision})
     grid = v.image_size // v.patch_size
     return dataclasses.replace(cfg, vision=v, language=dataclasses.replace(cfg.language, encoder="hash"),
                                max_obs_positions=1 + 4 * grid * grid)

@@ -191,3 +191,24 @@ def test_unused_parameters_per_stage():
     # The last block's observation keys/values still feed the action rows; earlier blocks are all used.
     assert last + "qkv.weight" not in s2 and not any(n.startswith("trunk.blocks.0.") for n in s2)
     assert not any(n.startswith(("action_encoder.", "velocity_head.")) for n in s2)
+
+
+def test_multi_sample_policy_loss_is_the_mean_of_single_sample_losses():
+    # K (tau, eps) draws per observation through the cached observation side equal the mean of K joint
+    # passes, one per draw; the padding mask still applies, and the draws do not depend on the split.
+    cfg = tiny_hash_config()
+    model = build_model(cfg, seed=0)
+    batch = random_batch(cfg, 4, torch.Generator().manual_seed(1))
+    batch.action_mask = torch.ones(4, cfg.horizon, dtype=torch.bool)
+    batch.action_mask[2, 3:] = False
+    tau, noise = flow_draws(cfg, seed=5, step=7, global_batch=4, lo=0, hi=4, samples=3)
+    assert tau.shape == (3, 4) and noise.shape == (3, 4, cfg.horizon, cfg.action_dim)
+    with torch.no_grad():
+        multi = stage2_loss(model, dataclasses.replace(batch, tau=tau, noise=noise), None)["loss"]
+        singles = [stage2_loss(model, dataclasses.replace(batch, tau=tau[k], noise=noise[k]), None)["loss"]
+                   for k in range(3)]
+    assert multi.item() == pytest.approx(torch.stack(singles).mean().item(), rel=1e-5)
+    part_tau, part_noise = flow_draws(cfg, seed=5, step=7, global_batch=4, lo=1, hi=3, samples=3)
+    assert torch.equal(part_tau, tau[:, 1:3]) and torch.equal(part_noise, noise[:, 1:3])
+    # Same parameters reached as the single-draw objective: the frozen set does not change with K.
+    assert unused_parameters(cfg, 2, flow_samples=3) == unused_parameters(cfg, 2)

@@ -45,6 +45,8 @@ class TrainConfig:
     frame_cache: bool = False     # default of --frame-cache (views decoded and resized once, kept in RAM)
     shift_pad: int = 0            # random-shift augmentation in training: pad/crop by up to this many pixels
                                   # at the model's image size (0 = off; slim_policy.train.augment)
+    flow_samples: int = 1         # Stage 2: (tau, eps) draws per observation. K > 1 runs the observation side
+                                  # once and the small action stream K times (objectives.multi_sample_policy_loss)
 
     def __post_init__(self) -> None:
         if self.precision not in PRECISIONS:
@@ -53,6 +55,8 @@ class TrainConfig:
             raise ValueError("every peak learning rate must be >= lr_min")
         if self.shift_pad < 0:
             raise ValueError("shift_pad must be >= 0")
+        if self.flow_samples < 1:
+            raise ValueError("flow_samples must be >= 1")
         if self.batch_size < 1 or self.save_every < 1 or self.diag_every < 1:
             raise ValueError("batch_size, save_every and diag_every must be >= 1")
 
@@ -83,10 +87,14 @@ TINY = _register(TrainConfig(
 ))
 
 
+# The cpu recipe: fp32 (bf16 autocast is ~10x slower on CPUs without avx512_bf16/AMX), batch 64, 4 flow
+# samples per observation in Stage 2 (the action stream is ~5% of a step, so 4 draws cost ~30% more time
+# and cut the variance of the action head's gradient), one rate for every group (nothing starts from
+# pretrained weights), random shifts of 4 px, views cached in RAM.
 CPU = _register(TrainConfig(
-    name="cpu", lr_action=3e-4, lr_vision=3e-4, lr_rest=3e-4, batch_size=32, precision="fp32", shift_pad=4,
-    frame_cache=True,
-    stage1=StageSchedule(warmup_steps=200, epochs=1), stage2=StageSchedule(warmup_steps=300, epochs=10),
+    name="cpu", lr_action=5e-4, lr_vision=5e-4, lr_rest=5e-4, batch_size=64, precision="fp32", shift_pad=4,
+    frame_cache=True, flow_samples=4,
+    stage1=StageSchedule(warmup_steps=100, epochs=1), stage2=StageSchedule(warmup_steps=200, epochs=10),
     save_every=500, diag_every=100,
 ))
 

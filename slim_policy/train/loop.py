@@ -73,7 +73,7 @@ class StageObjective(nn.Module):
         return stage2_loss(self.model, batch, None)
 
 
-def unused_parameters(cfg: SlimConfig, stage: int) -> set[str]:
+def unused_parameters(cfg: SlimConfig, stage: int, flow_samples: int = 1) -> set[str]:
     """Names of the parameters the stage's loss never reaches, found by one forward/backward of a model
     on the `meta` device (shapes only: no memory, no compute, no random numbers drawn). Examples:
     DINOv2's mask_token (kept so real checkpoints load), and in Stage 2 the future-latent head and the
@@ -84,30 +84,39 @@ def unused_parameters(cfg: SlimConfig, stage: int) -> set[str]:
         batch = Batch(images=torch.empty(b, v, 3, s, s), proprio=torch.empty(b, cfg.proprio_dim),
                       actions=torch.empty(b, cfg.horizon, cfg.action_dim), lang=torch.empty(b, 2, cfg.language.dim),
                       lang_mask=torch.ones(b, 2, dtype=torch.bool), future_images=torch.empty(b, v, 3, s, s),
-                      action_mask=torch.ones(b, cfg.horizon, dtype=torch.bool), tau=torch.empty(b),
-                      noise=torch.empty(b, cfg.horizon, cfg.action_dim))
+                      action_mask=torch.ones(b, cfg.horizon, dtype=torch.bool),
+                      tau=torch.empty(b) if flow_samples == 1 else torch.empty(flow_samples, b),
+                      noise=torch.empty(b, cfg.horizon, cfg.action_dim) if flow_samples == 1
+                      else torch.empty(flow_samples, b, cfg.horizon, cfg.action_dim))
         ema = EmaEncoder(model.vision, cfg.ema_momentum) if stage == 1 else None
         StageObjective(model, stage)(batch, ema)["loss"].backward()
     return {n for n, p in model.named_parameters() if p.grad is None}
 
 
-def freeze_unused(model: SlimModel, stage: int) -> list[str]:
+def freeze_unused(model: SlimModel, stage: int, flow_samples: int = 1) -> list[str]:
     """Freeze what the stage never trains: every process (and the single-process reference) then skips the
     same parameters, and DDP needs no per-step unused-parameter search."""
-    unused = unused_parameters(model.cfg, stage)
+    unused = unused_parameters(model.cfg, stage, flow_samples)
     for name, p in model.named_parameters():
         if name in unused:
             p.requires_grad_(False)
     return sorted(unused)
 
 
-def flow_draws(cfg: SlimConfig, seed: int, step: int, global_batch: int, lo: int, hi: int) -> tuple[torch.Tensor, torch.Tensor]:
+def flow_draws(cfg: SlimConfig, seed: int, step: int, global_batch: int, lo: int, hi: int,
+               samples: int = 1) -> tuple[torch.Tensor, torch.Tensor]:
     """tau (b,) and eps (b, H, A) of samples lo..hi of the global batch of ``step``: drawn for the whole
-    global batch, then sliced, so they do not depend on the number of processes."""
+    global batch, then sliced, so they do not depend on the number of processes. ``samples`` K > 1 (Stage 2's
+    ``flow_samples``) gives K draws per observation: tau (K, b), eps (K, b, H, A)."""
     g = torch.Generator().manual_seed(derive_seed(seed, "flow", step))
-    tau = sample_tau(global_batch, cfg.tau_sampler, g, "cpu", cfg.tau_beta_alpha, cfg.tau_beta_max)    # (B,)
-    noise = torch.randn(global_batch, cfg.horizon, cfg.action_dim, generator=g)                        # (B, H, A)
-    return tau[lo:hi], noise[lo:hi]
+    if samples == 1:
+        tau = sample_tau(global_batch, cfg.tau_sampler, g, "cpu", cfg.tau_beta_alpha, cfg.tau_beta_max)    # (B,)
+        noise = torch.randn(global_batch, cfg.horizon, cfg.action_dim, generator=g)                        # (B, H, A)
+        return tau[lo:hi], noise[lo:hi]
+    tau = sample_tau(samples * global_batch, cfg.tau_sampler, g, "cpu", cfg.tau_beta_alpha,
+                     cfg.tau_beta_max).view(samples, global_batch)                                     # (K, B)
+    noise = torch.randn(samples, global_batch, cfg.horizon, cfg.action_dim, generator=g)                  # (K, B, H, A)
+    return tau[:, lo:hi], noise[:, lo:hi]
 
 
 def check_init(init: str, cfg: SlimConfig) -> Path:
@@ -243,7 +252,7 @@ def _prepare(opts: TrainOptions, d: ddp.Dist) -> _Session:
                         vision_weights=opts.vision_weights if resumed is None else None).train()
     if init_dir is not None and resumed is None:     # on a resume the checkpoint holds the weights
         load_init(model, init_dir)
-    frozen = freeze_unused(model, opts.stage)
+    frozen = freeze_unused(model, opts.stage, train_cfg.flow_samples if opts.stage == 2 else 1)
     ema = EmaEncoder(model.vision, model_cfg.ema_momentum) if opts.stage == 1 and opts.ema else None
     optimizer = build_optimizer(model, train_cfg)
     pos = load_training_state(resumed, model, optimizer, ema) if resumed is not None else Position()
@@ -285,7 +294,8 @@ def _step(s: _Session, collated, params: list[torch.Tensor], amp, stop: threadin
     cfg, tcfg, d = s.model_cfg, s.train_cfg, s.d
     lrs = set_learning_rates(s.optimizer, s.pos.step, tcfg.stage(s.opts.stage).warmup_steps, s.total, tcfg.lr_min)
     local = s.batch_size // d.world
-    tau, noise = flow_draws(cfg, s.opts.seed, s.pos.step, s.batch_size, d.rank * local, (d.rank + 1) * local)
+    tau, noise = flow_draws(cfg, s.opts.seed, s.pos.step, s.batch_size, d.rank * local, (d.rank + 1) * local,
+                            tcfg.flow_samples if s.opts.stage == 2 else 1)
     batch = to_batch(collated, s.language, cfg.vision.image_size, d.device, s.opts.stage, tau, noise)
     if tcfg.shift_pad:
         batch = _augment(batch, tcfg.shift_pad, s.opts.seed, s.pos.step, s.batch_size, d.rank * local,
