@@ -1,4 +1,4 @@
-"""``slim-envs leaderboard {submit,show,compare,verify,render}``.
+"""``slim-envs leaderboard {submit,show,compare,ood,verify,render}``.
 
 Imports of the database and plotting stack happen inside the commands, so building the ``slim-envs``
 parser stays cheap and works even where the leaderboard's dependencies are missing.
@@ -98,6 +98,13 @@ def cmd_compare(args) -> int:
 
 
 @_database_errors
+def cmd_ood(args) -> int:
+    from slim_envs.leaderboard.ood import report
+    print(report(lambda: _database(args), args.entry))
+    return 0
+
+
+@_database_errors
 def cmd_verify(args) -> int:
     from slim_envs.leaderboard.verify import DIVERGED, verify_entry
     with _database(args) as engine:
@@ -119,7 +126,7 @@ def cmd_render(args) -> int:
 
 
 def add_leaderboard_parser(subparsers) -> None:
-    lb = subparsers.add_parser("leaderboard", help="the local leaderboard: submit, show, compare, verify, render")
+    lb = subparsers.add_parser("leaderboard", help="the local leaderboard: submit, show, compare, ood, verify, render")
     sub = lb.add_subparsers(dest="leaderboard_command", required=True, metavar="SUBCOMMAND")
 
     s = sub.add_parser("submit", help="validate a results.json against the protocol and store it")
@@ -144,6 +151,10 @@ def add_leaderboard_parser(subparsers) -> None:
     s.add_argument("a", help="entry id or unique name")
     s.add_argument("b", help="entry id or unique name")
     s.set_defaults(func=cmd_compare)
+
+    s = sub.add_parser("ood", help="each condition against nominal on the same trials, with paired 95%% intervals")
+    s.add_argument("entry", help="entry id or unique name, or a results.json (or its run directory)")
+    s.set_defaults(func=cmd_ood)
 
     s = sub.add_parser("verify", help="replay an entry's action logs: identical / same outcome / diverged, "
                                       "with the likely cause",
