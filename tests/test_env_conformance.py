@@ -59,3 +59,12 @@ def test_proprio_has_no_jumps_in_an_expert_episode(task):
     # units) per control step, and the arm rings a little on top of that.
     assert np.abs(np.diff(q, axis=0)).max() < 0.15
     assert np.abs(np.diff(trace[:, 0:3], axis=0)).max() < 0.05   # metres per step, sanity
+
+
+def test_substep_check_cadence_must_divide_the_control_step():
+    from slim_envs.tasks.base import N_SUBSTEPS, TableTask
+    with pytest.raises(TypeError, match="positive divisor"):
+        type("Uneven", (TableTask,), {"SUBSTEP_CHECK_EVERY": N_SUBSTEPS + 1})
+    with pytest.raises(TypeError, match="positive divisor"):
+        type("Zero", (TableTask,), {"SUBSTEP_CHECK_EVERY": 0})
+    assert type("Even", (TableTask,), {"SUBSTEP_CHECK_EVERY": 1}).SUBSTEP_CHECK_EVERY == 1

@@ -58,6 +58,14 @@ class TableTask(composer.Task):
     #: physics substeps between calls of ``check_substeps`` (None: the task has no in-step check)
     SUBSTEP_CHECK_EVERY: int | None = None
 
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        every = cls.SUBSTEP_CHECK_EVERY
+        # advance() runs N_SUBSTEPS // every blocks: a remainder would silently shorten every control step.
+        if every is not None and (every < 1 or N_SUBSTEPS % every):
+            raise TypeError(f"{cls.__name__}.SUBSTEP_CHECK_EVERY = {every} must be a positive divisor of the "
+                            f"{N_SUBSTEPS} physics substeps per control step")
+
     def __init__(self, *, trial: int = 0, condition=None, demo: bool = False, split: str = "test"):
         from slim_envs.conditions import get_condition   # local: conditions import task helpers
         self.arena = TableArena()
