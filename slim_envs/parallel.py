@@ -13,6 +13,8 @@ import multiprocessing
 import os
 from typing import Callable, Iterable, Iterator
 
+from slim_envs.process_guard import die_with_parent
+
 BACKENDS = ("local", "ray")
 
 
@@ -37,8 +39,9 @@ def execute(init: Callable, init_args: tuple, run: Callable, items: Iterable, *,
                 close()
     else:
         ctx = multiprocessing.get_context("spawn")   # fresh interpreters: no inherited GL or h5py state
-        with concurrent.futures.ProcessPoolExecutor(min(workers, len(items)), mp_context=ctx, initializer=init,
-                                                    initargs=init_args) as pool:
+        with concurrent.futures.ProcessPoolExecutor(min(workers, len(items)), mp_context=ctx,
+                                                    initializer=_guarded_init,
+                                                    initargs=(os.getpid(), init, init_args)) as pool:
             futures = [pool.submit(run, item) for item in items]
             try:
                 for fut in concurrent.futures.as_completed(futures):
@@ -46,6 +49,12 @@ def execute(init: Callable, init_args: tuple, run: Callable, items: Iterable, *,
             finally:
                 for fut in futures:   # an error or an interrupted caller: do not start the rest
                     fut.cancel()
+
+
+def _guarded_init(parent_pid: int, init: Callable, init_args: tuple) -> None:
+    """A pool worker's initializer: die with the parent (a killed run leaves no workers behind), then init."""
+    die_with_parent(parent_pid)
+    init(*init_args)
 
 
 def _on_ray(init, init_args, run, items, workers, ray_address) -> Iterator:

@@ -20,12 +20,14 @@ After any failure the object is dead; the runner builds a fresh one (a new proce
 from __future__ import annotations
 
 import multiprocessing
+import os
 import signal
 import traceback
 from typing import Any, Mapping
 
 from slim_envs.evaluation.episode import PolicyTimeout
 from slim_envs.policies.base import PolicyFailure, PolicyMetadataError, adapt, validate_chunk
+from slim_envs.process_guard import die_with_parent
 
 # How long a policy may take to build (a checkpoint load, a server connect) before it counts as hung;
 # the per-call timeout is for one act(), much shorter than loading a large model.
@@ -61,8 +63,10 @@ def _describe_exit(code: int | None) -> str:
     return f"exited with code {code}"
 
 
-def _serve(spec: str, conn) -> None:
+def _serve(spec: str, conn, parent_pid: int | None = None) -> None:
     """The policy process: build the policy, then answer (op, args) requests until told to close."""
+    if parent_pid is not None:   # a killed worker takes its policy process with it
+        die_with_parent(parent_pid)
     # Ctrl-C in a terminal reaches the whole process group; the run, not the policy, decides what it means.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     from slim_envs.policies.spec import load_policy
@@ -102,7 +106,7 @@ class IsolatedPolicy:
         self.timeout_s = timeout_s
         ctx = multiprocessing.get_context("spawn")
         self._conn, child = ctx.Pipe()
-        self._proc = ctx.Process(target=_serve, args=(spec, child), name="slim-policy", daemon=True)
+        self._proc = ctx.Process(target=_serve, args=(spec, child, os.getpid()), name="slim-policy", daemon=True)
         self._proc.start()
         child.close()   # only the policy process holds its end: its death then reads as EOF here
         self._dead: str | None = None
