@@ -2,6 +2,7 @@
 
     env = slim_envs.make("carrot_in_bowl", condition="nominal", trial=0)   # dm_env environment
     env = slim_envs.make_gym("carrot_in_bowl")                              # Gymnasium environment
+    env = slim_envs.make_gym("carrot_in_bowl", cameras=["wrist"], image_size=128)   # other views
 
 Headless rendering: MuJoCo needs a GL backend chosen before it is imported. When ``MUJOCO_GL`` is unset
 we choose ``egl`` (Mesa's software EGL works without a display); ``slim-envs doctor`` reports which
@@ -23,7 +24,10 @@ def make(task: str, condition: str = "nominal", trial: int = 0, **opts):
 
 
 def make_gym(task: str, condition: str = "nominal", **opts):
-    """A Gymnasium environment; ``reset(seed=i)`` plays trial i. See ``slim_envs.gym_env.SlimGymEnv``."""
+    """A Gymnasium environment; ``reset(seed=i)`` plays trial i. Options: ``cameras`` (names from
+    ``slim_envs.spec.CAMERAS``), ``image_size``, ``split``, ``render_mode``, ``scene_render_mode``; the
+    defaults are the protocol's views. LeRobot's conventions (``info["is_success"]``, ``task_description``,
+    ``max_episode_steps``) and vector envs: see ``slim_envs.gym_env``."""
     import gymnasium
 
     from slim_envs.gym_env import env_id, register_all

@@ -14,7 +14,7 @@ from dm_control import composer
 
 from slim_envs.numerics import norm
 from slim_envs.props import NOMINAL_TEXTURES, add_texture_material
-from slim_envs.spec import IMAGE_SIZE
+from slim_envs.spec import IMAGE_SIZE, MAX_IMAGE_SIZE
 
 TABLE_HALF = (0.70, 0.55, 0.025)     # x, y, thickness/2 (m)
 TABLE_CENTER_Y = 0.30
@@ -90,4 +90,4 @@ class TableArena(composer.Arena):
             "camera", name=WORKSPACE_CAMERA, pos=WORKSPACE_CAMERA_POS,
             xyaxes=lookat_xyaxes(WORKSPACE_CAMERA_POS, WORKSPACE_CAMERA_LOOKAT), fovy=WORKSPACE_CAMERA_FOVY)
         root.visual.__getattr__("global").offwidth = max(IMAGE_SIZE, 640)
-        root.visual.__getattr__("global").offheight = max(IMAGE_SIZE, 480)
+        root.visual.__getattr__("global").offheight = max(IMAGE_SIZE, MAX_IMAGE_SIZE)

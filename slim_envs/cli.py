@@ -123,7 +123,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--condition", default="nominal", help="condition, comma list or 'all'")
     s.add_argument("--trial", type=int_at_least(0), default=0)
     s.add_argument("--mode", choices=("fast", "pretty"), default="pretty", help="render mode (default pretty)")
-    s.add_argument("--size", type=image_size, default=224, help="image size in pixels (>= 16)")
+    s.add_argument("--size", type=image_size, default=224, help="image size in pixels (16 to 480)")
     s.add_argument("--out", required=True, help="output PNG path")
     s.set_defaults(func=cmd_render)
 

@@ -8,7 +8,8 @@ from __future__ import annotations
 import argparse
 import math
 
-MIN_IMAGE_SIZE = 16   # smaller views leave the objects a pixel or two: no picture, and MuJoCo asks for >= 1
+from slim_envs.spec import MAX_IMAGE_SIZE, MIN_IMAGE_SIZE
+
 MAX_PORT = 65535
 
 
@@ -43,6 +44,9 @@ def image_size(text: str) -> int:
     value = _number(text, int)
     if value < MIN_IMAGE_SIZE:
         raise argparse.ArgumentTypeError(f"must be at least {MIN_IMAGE_SIZE} pixels, got {value}")
+    if value > MAX_IMAGE_SIZE:
+        raise argparse.ArgumentTypeError(f"must be at most {MAX_IMAGE_SIZE} pixels (the offscreen framebuffer), "
+                                         f"got {value}")
     return value
 
 

@@ -14,7 +14,8 @@ from dm_env import specs
 from slim_envs.arena import WORKSPACE_CAMERA
 from slim_envs.rendering import SceneRenderer
 from slim_envs import protocol
-from slim_envs.spec import ACTION_DIM, IMAGE_SIZE, PROPRIO_DIM, REAL_DTYPE_KINDS
+from slim_envs.spec import (ACTION_DIM, CAMERAS, IMAGE_SIZE, MAX_IMAGE_SIZE, MIN_IMAGE_SIZE, PROPRIO_DIM,
+                            REAL_DTYPE_KINDS, view_key)
 
 
 def validate_action(action) -> np.ndarray:
@@ -36,13 +37,45 @@ def validate_action(action) -> np.ndarray:
     return np.clip(arr, -1.0, 1.0).astype(np.float32)
 
 
+def check_image_size(size) -> int:
+    """``size`` (pixels, the side of the square views) as an int, or a ValueError in one sentence."""
+    import numbers
+    if isinstance(size, bool) or not isinstance(size, numbers.Integral):
+        raise ValueError(f"image_size must be an integer number of pixels, got {size!r} ({type(size).__name__})")
+    if not MIN_IMAGE_SIZE <= size <= MAX_IMAGE_SIZE:
+        raise ValueError(f"image_size must be {MIN_IMAGE_SIZE} to {MAX_IMAGE_SIZE} pixels, got {size} "
+                         f"(the protocol's is {IMAGE_SIZE})")
+    return int(size)
+
+
+def check_cameras(cameras) -> tuple[str, ...]:
+    """``cameras`` (a name or a sequence of distinct names from CAMERAS) as a tuple, or a ValueError."""
+    if isinstance(cameras, str):
+        cameras = (cameras,)
+    try:
+        names = tuple(cameras)
+    except TypeError:
+        raise ValueError(f"cameras must be a sequence of camera names ({', '.join(CAMERAS)}), "
+                         f"got {cameras!r}") from None
+    if not names:
+        raise ValueError(f"cameras is empty; give at least one of {', '.join(CAMERAS)}")
+    for name in names:
+        if name not in CAMERAS:
+            raise ValueError(f"unknown camera {name!r}; valid cameras: {', '.join(CAMERAS)}")
+    if len(set(names)) != len(names):
+        raise ValueError(f"cameras repeats a name: {', '.join(names)}")
+    return names
+
+
 class SlimEnvironment(composer.Environment):
     """composer.Environment whose observation is the protocol's dict (images, proprio, instruction,
-    privileged) rendered once per control step."""
+    privileged) rendered once per control step. ``cameras`` picks the views (``<camera>_rgb`` each)."""
 
-    def __init__(self, task, *, render: bool = True, image_size: int = IMAGE_SIZE, render_mode: str = "fast"):
+    def __init__(self, task, *, render: bool = True, image_size: int = IMAGE_SIZE, render_mode: str = "fast",
+                 cameras=CAMERAS):
         self._render_enabled = render
-        self._image_size = image_size
+        self._image_size = check_image_size(image_size)
+        self._cameras = check_cameras(cameras)
         self._render_mode = render_mode
         self._renderer = None
         super().__init__(task, time_limit=float("inf"), random_state=0, strip_singleton_obs_buffer_dim=True,
@@ -60,6 +93,19 @@ class SlimEnvironment(composer.Environment):
                                            self._render_mode)
 
     @property
+    def cameras(self) -> tuple[str, ...]:
+        """The cameras whose views the observation holds (``<camera>_rgb``), in order."""
+        return self._cameras if self._render_enabled else ()
+
+    @property
+    def image_size(self) -> int:
+        return self._image_size
+
+    def camera_name(self, camera: str) -> str:
+        """The compiled model's name of a camera in CAMERAS (the wrist camera is the robot's)."""
+        return {"workspace": WORKSPACE_CAMERA, "wrist": self.task.robot.wrist_camera}[camera]
+
+    @property
     def horizon(self) -> int:
         return self.task.INFO.horizon
 
@@ -72,9 +118,8 @@ class SlimEnvironment(composer.Environment):
     def _observation(self) -> dict:
         task = self.task
         obs = {}
-        if self._render_enabled:
-            obs["workspace_rgb"] = self.render_camera(WORKSPACE_CAMERA)
-            obs["wrist_rgb"] = self.render_camera(task.robot.wrist_camera)
+        for camera in self.cameras:
+            obs[view_key(camera)] = self.render_camera(self.camera_name(camera))
         obs["proprio"] = task.robot.proprio(self.physics)
         obs["instruction"] = task.instruction
         obs["privileged"] = task.privileged(self.physics)
@@ -110,9 +155,8 @@ class SlimEnvironment(composer.Environment):
     def observation_spec(self):
         size = self._image_size
         spec = {}
-        if self._render_enabled:
-            spec["workspace_rgb"] = specs.Array((size, size, 3), np.uint8, name="workspace_rgb")
-            spec["wrist_rgb"] = specs.Array((size, size, 3), np.uint8, name="wrist_rgb")
+        for camera in self.cameras:
+            spec[view_key(camera)] = specs.Array((size, size, 3), np.uint8, name=view_key(camera))
         spec["proprio"] = specs.Array((PROPRIO_DIM,), np.float32, name="proprio")
         spec["instruction"] = specs.StringArray((), name="instruction")
         spec["privileged"] = self._privileged_spec()
@@ -153,11 +197,16 @@ class SlimEnvironment(composer.Environment):
 
 
 def make(task: str, condition: str = "nominal", trial: int = 0, *, render: bool = True,
-         image_size: int = IMAGE_SIZE, render_mode: str = "fast", demo: bool = False,
+         image_size: int = IMAGE_SIZE, render_mode: str = "fast", cameras=CAMERAS, demo: bool = False,
          split: str = "test") -> SlimEnvironment:
     """Build the environment for one (task, condition); ``trial`` picks the layout and perturbation of the
-    ``split``'s trial stream ("test": the evaluation trials; "val": held-out tuning trials)."""
+    ``split``'s trial stream ("test": the evaluation trials; "val": held-out tuning trials).
+
+    ``cameras`` (names from ``slim_envs.spec.CAMERAS``, default both) and ``image_size`` (square side in
+    pixels, MIN_IMAGE_SIZE..MAX_IMAGE_SIZE, default 224) choose the views; the defaults are the protocol's.
+    Bad values raise a ValueError before anything is built."""
     from slim_envs.tasks import get_task_class
+    image_size, cameras = check_image_size(image_size), check_cameras(cameras)
     cls = get_task_class(task)
     return SlimEnvironment(cls(trial=protocol.check_trial(trial), condition=condition, demo=demo, split=split), render=render,
-                           image_size=image_size, render_mode=render_mode)
+                           image_size=image_size, render_mode=render_mode, cameras=cameras)

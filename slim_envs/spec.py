@@ -11,6 +11,8 @@ Observation (dict):
   proprio        float32 (17,)        PROPRIO_LAYOUT below
   instruction    str
   privileged     dict of float arrays: task object poses and the like, for scripted experts/oracles only
+``make``/``make_gym`` take ``cameras`` (a subset of CAMERAS, in any order) and ``image_size`` (MIN_IMAGE_SIZE
+to MAX_IMAGE_SIZE); the defaults above are the protocol's, and results record the size they used.
 """
 from __future__ import annotations
 
@@ -20,6 +22,18 @@ ACTION_DIM = 7
 # numpy dtype kinds an action may arrive as: signed and unsigned integers and floats (not bool, complex, text).
 REAL_DTYPE_KINDS = "iuf"
 IMAGE_SIZE = 224
+# Other square image sizes ``make``/``make_gym`` accept (off the protocol: the board shows such runs apart).
+MIN_IMAGE_SIZE = 16             # smaller views leave the objects a pixel or two
+MAX_IMAGE_SIZE = 480            # the arena's offscreen framebuffer is 640 x 480; a view must fit inside it
+# The cameras a view can come from, by the names ``make(..., cameras=...)`` takes; each gives the
+# observation key ``<name>_rgb`` (view_key). The protocol's observation has both, in this order.
+CAMERAS = ("workspace", "wrist")
+
+
+def view_key(camera: str) -> str:
+    """The observation key of a camera's view: ``workspace`` -> ``workspace_rgb``."""
+    return f"{camera}_rgb"
+
 MAX_DELTA_POS = 0.02            # metres per control step at |action| = 1 (0.4 m/s)
 MAX_DELTA_ROT = 0.15            # radians per control step at |action| = 1 (3 rad/s)
 
