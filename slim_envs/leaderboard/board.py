@@ -1,7 +1,7 @@
 """The board as data: ranked entries (whole protocol, current assets, action logs for every episode),
 entries shown apart (partial grids, off-protocol observations or other assets) and unverifiable entries
 (no action logs, so no replay can check a single score; listed last, never ranked), each with its
-statistics. Every output format is built from this, so show, render and JSON agree."""
+statistics: progress ranks, the success rate (score 1) is shown beside it. Every output format is built from this, so show, render and JSON agree."""
 from __future__ import annotations
 
 import dataclasses
@@ -33,7 +33,12 @@ class Row:
             "policy": cell_text(e.policy_spec, 200),
             "uses_privileged": e.uses_privileged, "overall": s.overall, "overall_ci95": list(s.overall_ci),
             "by_condition": s.by_condition, "by_condition_ci95": {c: list(v) for c, v in s.by_condition_ci.items()},
-            "by_task": s.by_task, "grid": s.grid, "episodes": len(e.scores), "errored_episodes": e.errored,
+            "by_task": s.by_task, "grid": s.grid,
+            "success_rate": s.success, "success_rate_ci95": list(s.success_ci),
+            "success_by_condition": s.success_by_condition,
+            "success_by_condition_ci95": {c: list(v) for c, v in s.success_by_condition_ci.items()},
+            "success_by_task": s.success_by_task,
+            "episodes": len(e.scores), "errored_episodes": e.errored,
             "model_size_m": e.model_size_m, "latency_ms": e.latency_ms, "partial": e.partial,
             "assets_match": e.assets_match, "shown_apart_because": e.deviations, "replay": self.replay(),
             "has_action_logs": e.has_action_logs,

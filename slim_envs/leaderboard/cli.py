@@ -67,7 +67,8 @@ def cmd_submit(args) -> int:
             return 0
     s = summarize({(r["task"], r["condition"], r["trial"]): r["score"] for r in sub.episodes}, sub.grid)
     print(f"stored entry {entry_id} {name!r}: overall progress {s.overall:.1f} "
-          f"[95% CI {s.overall_ci[0]:.1f}, {s.overall_ci[1]:.1f}] over {len(sub.episodes)} episodes"
+          f"[95% CI {s.overall_ci[0]:.1f}, {s.overall_ci[1]:.1f}], success rate {s.success:.1f}% "
+          f"[95% Wilson CI {s.success_ci[0]:.1f}, {s.success_ci[1]:.1f}] over {len(sub.episodes)} episodes"
           + (" (privileged observations)" if sub.uses_privileged else "")
           + (", with action logs (run `verify` to replay them)" if sub.action_logs else
              ", without action logs: listed as unverifiable, not ranked (re-run eval with --record-actions)"))
@@ -136,7 +137,8 @@ def add_leaderboard_parser(subparsers) -> None:
                    help="accept a sub-grid of the protocol (or off-protocol images); shown apart, not ranked")
     s.set_defaults(func=cmd_submit)
 
-    s = sub.add_parser("show", help="entries ranked by overall progress, with 95%% bootstrap intervals")
+    s = sub.add_parser("show", help="entries ranked by overall progress (95%% bootstrap intervals), with the "
+                                    "success rate beside it (95%% Wilson intervals)")
     s.add_argument("--format", choices=("table", "md", "json"), default="table")
     s.set_defaults(func=cmd_show)
 

@@ -45,15 +45,16 @@ def _table(board: Board, rows, apart: bool, table_id: str) -> str:
     return f'<table id="{table_id}"><thead><tr>{head}</tr></thead><tbody>{"".join(body)}</tbody></table>'
 
 
-def _task_table(board: Board) -> str:
+def _task_table(board: Board, figure: str = "by_task", table_id: str = "by-task") -> str:
+    """One row per entry, one column per task, of a Summary field keyed by task (progress or success)."""
     rows = board.ranked + board.not_ranked
     head = '<th>id</th><th class="name">name</th>' + "".join(f"<th>{html.escape(t)}</th>" for t in board.tasks)
     body = []
     for r in rows:
-        cells = "".join(f"<td>{r.summary.by_task[t]:.1f}</td>" if t in r.summary.by_task else "<td>-</td>"
-                        for t in board.tasks)
+        values = getattr(r.summary, figure)
+        cells = "".join(f"<td>{values[t]:.1f}</td>" if t in values else "<td>-</td>" for t in board.tasks)
         body.append(f'<tr><td>{r.entry.id}</td><td class="name">{html.escape(cell_text(r.entry.name))}</td>{cells}</tr>')
-    return f'<table id="by-task"><thead><tr>{head}</tr></thead><tbody>{"".join(body)}</tbody></table>'
+    return f'<table id="{table_id}"><thead><tr>{head}</tr></thead><tbody>{"".join(body)}</tbody></table>'
 
 
 def _notes(board: Board) -> str:
@@ -83,6 +84,8 @@ def html_page(board: Board, chart_name: str = PNG_NAME) -> str:
 {apart}
 <h2>Progress by task</h2>
 {_task_table(board)}
+<h2>Success rate by task (% of trials with score 1)</h2>
+{_task_table(board, "success_by_task", "success-by-task")}
 {_notes(board)}
 <p class="legend">{legend}</p>
 </body></html>

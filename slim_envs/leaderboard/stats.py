@@ -1,4 +1,5 @@
-"""Statistics of the board: paired bootstrap intervals and the paired comparison of two entries.
+"""Statistics of the board: paired bootstrap intervals of progress, Wilson intervals of the success rate
+and the paired comparison of two entries.
 
 The unit of resampling is a trial of a task: trial i of a task is one object layout played in every
 condition (paired twins), so its conditions are resampled together, and trials are resampled within each
@@ -14,6 +15,7 @@ import math
 import numpy as np
 
 from slim_envs import protocol
+from slim_envs.evaluation.results import FULL_SCORE, wilson_ci
 from slim_envs.leaderboard.grid import Grid
 
 BOOTSTRAP_SAMPLES = 2000
@@ -54,14 +56,30 @@ class Summary:
     by_condition_ci: dict       # condition -> (lo, hi)
     by_task: dict               # task -> progress
     grid: dict                  # task -> condition -> progress
+    # Success rate: % of trials that scored 1 (the task completed), with 95% Wilson score intervals.
+    success: float
+    success_ci: tuple[float, float]
+    success_by_condition: dict      # condition -> %
+    success_by_condition_ci: dict   # condition -> (lo, hi)
+    success_by_task: dict           # task -> %
+
+
+def _success(done: np.ndarray) -> tuple[float, tuple[float, float]]:
+    """(% of True, its Wilson interval) of an array of completed-or-not trials."""
+    lo, hi = wilson_ci(int(done.sum()), int(done.size))
+    return float(done.mean() * 100.0), (lo, hi)
 
 
 def summarize(scores: dict, grid: Grid, samples: int = BOOTSTRAP_SAMPLES, seed: int = SEED) -> Summary:
-    """Progress overall, per condition and per task, with paired bootstrap intervals."""
+    """Progress overall, per condition and per task, with paired bootstrap intervals, and the success rate
+    beside it (from the same scores: a trial succeeded when it scored 1)."""
     arr = score_array(scores, grid)                       # (T, C, N)
     idx = _resample_index(arr.shape[0], arr.shape[2], samples, seed)
     overall_units = arr.mean(axis=1)                      # (T, N): a trial's mean over its conditions
     by_cond_ci = {c: _interval(_bootstrap_means(arr[:, j, :], idx)) for j, c in enumerate(grid.conditions)}
+    done = arr >= FULL_SCORE                              # (T, C, N) completed
+    by_cond_success = {c: _success(done[:, j, :]) for j, c in enumerate(grid.conditions)}
+    success, success_ci = _success(done)
     return Summary(
         overall=float(arr.mean() * 100.0),
         overall_ci=_interval(_bootstrap_means(overall_units, idx)),
@@ -70,6 +88,10 @@ def summarize(scores: dict, grid: Grid, samples: int = BOOTSTRAP_SAMPLES, seed: 
         by_task={t: float(arr[k].mean() * 100.0) for k, t in enumerate(grid.tasks)},
         grid={t: {c: float(arr[k, j].mean() * 100.0) for j, c in enumerate(grid.conditions)}
               for k, t in enumerate(grid.tasks)},
+        success=success, success_ci=success_ci,
+        success_by_condition={c: v[0] for c, v in by_cond_success.items()},
+        success_by_condition_ci={c: v[1] for c, v in by_cond_success.items()},
+        success_by_task={t: float(done[k].mean() * 100.0) for k, t in enumerate(grid.tasks)},
     )
 
 

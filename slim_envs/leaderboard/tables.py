@@ -12,8 +12,9 @@ DASH = "-"
 UNVERIFIABLE_TITLE = "Unverifiable (no action logs: no score can be replayed; not ranked)"
 
 LEGEND = (f"{PRIVILEGED_MARK}: the policy used privileged observations (object poses), which learned policies "
-          "must not. Progress = 100 x mean trial score; [lo, hi] is a 95% bootstrap interval resampling trials "
-          "(all conditions of a trial together). replay: whether `slim-envs leaderboard verify` reproduced "
+          "must not. Progress = 100 x mean trial score (the ranking); [lo, hi] is a 95% bootstrap interval "
+          "resampling trials (all conditions of a trial together). success = % of trials with score 1 (task "
+          "completed), with a 95% Wilson score interval. replay: whether `slim-envs leaderboard verify` reproduced "
           "every episode from its action log.")
 
 
@@ -29,7 +30,9 @@ def columns(board: Board, apart: bool) -> list[tuple[str, callable]]:
             ("name", lambda r: cell_text(r.entry.name)),
             (PRIVILEGED_MARK, lambda r: PRIVILEGED_MARK if r.entry.uses_privileged else ""),
             ("overall [95% CI]", lambda r: f"{r.summary.overall:.1f} [{r.summary.overall_ci[0]:.1f}, "
-                                           f"{r.summary.overall_ci[1]:.1f}]")]
+                                           f"{r.summary.overall_ci[1]:.1f}]"),
+            ("success % [95% CI]", lambda r: f"{r.summary.success:.1f} [{r.summary.success_ci[0]:.1f}, "
+                                             f"{r.summary.success_ci[1]:.1f}]")]
     for cond in board.conditions:
         cols.append((cond, lambda r, c=cond: _num(r.summary.by_condition.get(c))))
     cols += [("size (M)", lambda r: _num(r.entry.model_size_m, "g")),

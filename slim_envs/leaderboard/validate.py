@@ -9,7 +9,9 @@ Rules (each failure is a problem naming what is wrong; any problem rejects the w
 - package source and asset sha256 recorded; an asset hash other than the current assets' digest does
   not reject the entry but marks it "other assets" (its scores are not comparable with the board's),
 - episodes: see ``episodes.py`` (fields, seeds, scores vs milestones, duplicates, missing, layouts);
-- the aggregate recomputed from per_episode equals the recorded one exactly;
+- the aggregate recomputed from per_episode equals the recorded one exactly (results written before
+  success rates were recorded lack ``aggregate.success_rate``: it is derived from per_episode, so its
+  absence is accepted; a recorded one must be exact like the rest);
 - action logs for all episodes or none, each (steps, 7) finite;
 - the policy block says whether the policy used privileged observations.
 """
@@ -29,6 +31,9 @@ from slim_envs.leaderboard.grid import Grid, protocol_grid
 from slim_envs.spec import IMAGE_SIZE
 
 PROTOCOL_RENDER_MODE = "fast"
+# Aggregate blocks added after results were first committed: derived from per_episode alone, so a results
+# file without them (the committed reference entries, say) is complete; one that has them must be exact.
+DERIVED_LATER = ("success_rate",)
 # Timings vary run to run; leaving them (and the run block) out of the content hash makes a re-run of
 # the same evaluation count as the same content, so it cannot be submitted twice.
 TIMING_FIELDS = ("wall_time_s", "policy_time_s", "sim_time_s")
@@ -77,6 +82,9 @@ def load_results(path) -> tuple[dict, Path]:
 def content_sha256(results: dict) -> str:
     stripped = copy.deepcopy(results)
     stripped.pop("run", None)
+    if isinstance(stripped.get("aggregate"), dict):   # derived from per_episode: with or without, one content
+        for key in DERIVED_LATER:
+            stripped["aggregate"].pop(key, None)
     records = [r for r in stripped.get("per_episode", []) if isinstance(r, dict)]
     for rec in records:
         for field in TIMING_FIELDS:
@@ -195,7 +203,12 @@ def validate_results(results, results_dir: Path | None, *, allow_partial: bool =
     episodes = check_records(results["per_episode"], grid, problems)
     if not problems:
         # The runner aggregates records in protocol order (its bootstrap depends on the order), so do we.
-        problems.extend(_diff_paths(results["aggregate"], aggregate(sort_records(episodes))))
+        recomputed = aggregate(sort_records(episodes))
+        if isinstance(results["aggregate"], dict):
+            for key in DERIVED_LATER:
+                if key not in results["aggregate"]:
+                    recomputed.pop(key)
+        problems.extend(_diff_paths(results["aggregate"], recomputed))
     logs = action_logs.load_all(results_dir, episodes, problems)
     if problems:
         raise SubmissionError(problems)
