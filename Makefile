@@ -8,8 +8,10 @@ POLICY ?= expert
 TRIALS ?= 10
 WORKERS ?= 2
 OUT ?= runs/$(subst :,_,$(subst /,_,$(POLICY)))
+# Everything `make run` writes is git-ignored (runs/, leaderboard/*.sqlite*), so it leaves `git status` clean.
+BOARD_OUT ?= runs/leaderboard
 
-.PHONY: setup run test test-slow bench clean
+.PHONY: setup run board test test-slow bench clean
 
 setup: $(STAMP)
 
@@ -26,7 +28,12 @@ run: $(STAMP)
 	$(BIN)/slim-envs eval --policy $(POLICY) --tasks all --conditions all --trials $(TRIALS) --workers $(WORKERS) --record-actions --out $(OUT)
 	$(BIN)/slim-envs leaderboard submit $(OUT)/results.json --name $(POLICY) --if-new $(if $(filter 10,$(TRIALS)),,--allow-partial)
 	$(BIN)/slim-envs leaderboard show
-	$(BIN)/slim-envs leaderboard render
+	$(BIN)/slim-envs leaderboard render --out $(BOARD_OUT)
+
+# Regenerates the committed board (leaderboard/index.html, .md, .png) on purpose, from the default database;
+# commit it from a board holding the reference entries only (a fresh clone seeds them on first use).
+board: $(STAMP)
+	$(BIN)/slim-envs leaderboard render --out leaderboard
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

@@ -159,7 +159,10 @@ def add_leaderboard_parser(subparsers) -> None:
     s.set_defaults(func=cmd_verify)
 
     s = sub.add_parser("render", help="write the static board: index.html, leaderboard.md, leaderboard.png")
-    s.add_argument("--out", default=None, help="output folder (default: leaderboard/ at the repository top)")
+    s.add_argument("--out", default=None,
+                   help="output folder (default: runs/leaderboard/ at the repository top, which git ignores; "
+                        "the committed board in leaderboard/ is regenerated on purpose: --out leaderboard, "
+                        "or `make board`)")
     s.set_defaults(func=cmd_render)
 
     for p in sub.choices.values():
