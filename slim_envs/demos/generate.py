@@ -9,7 +9,6 @@ outcomes, never on timing or worker count, so any interrupted and resumed run en
 from __future__ import annotations
 
 import dataclasses
-import sys
 from pathlib import Path
 
 from slim_envs import protocol
@@ -158,9 +157,8 @@ def _state_size(source) -> int:
 
 
 def _progress_bar(total: int, initial: int, enabled: bool):
-    from tqdm import tqdm
-    return tqdm(total=total, initial=min(initial, total), unit="demo", desc="demos", disable=not enabled,
-                dynamic_ncols=True, file=sys.stderr)
+    from slim_envs.progress import progress_bar
+    return progress_bar(total=total, initial=min(initial, total), unit="demo", desc="demos", disable=not enabled)
 
 
 def report_table(reports: list[StemReport]) -> str:

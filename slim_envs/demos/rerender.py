@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import sys
 from pathlib import Path
 
 import h5py
@@ -138,15 +137,15 @@ def rerender(source_dir: str, condition: str, out_dir: str, *, workers: int = 1,
 def _rerender_file(path: Path, demos: list[str], env_args: dict, store: StemStore, condition: str,
                    settings: RerenderSettings, workers: int, backend: str, show_progress: bool) -> dict:
     """Stage every demo not staged yet (resumable, in parallel), then build the file in demo order."""
-    from tqdm import tqdm
+    from slim_envs.progress import progress_bar
     store.prepare()
     if store.final_path.exists() and _rendered_count(store.final_path) == len(demos):
         return {"file": store.final_path.name, "demos": len(demos), "interpenetration_steps": None, "skipped": True}
     # The attempts log's "candidate" is the output demo index here (every demo is kept).
     done = {j: r for j, r in store.outcomes().items() if store.staged_path(j).exists()}
     jobs = [RerenderJob(str(path), name, i) for i, name in enumerate(demos) if i not in done]
-    bar = tqdm(total=len(demos), initial=len(done), unit="demo", desc=f"rerender {store.stem}",
-               disable=not show_progress, dynamic_ncols=True, file=sys.stderr)
+    bar = progress_bar(total=len(demos), initial=len(done), unit="demo", desc=f"rerender {store.stem}",
+                       disable=not show_progress)
     try:
         init_args = (condition, settings.image_size, settings.render_mode, settings.image_codec)
         for record, image in execute(init, init_args, run, jobs, workers=workers, backend=backend):

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -64,7 +63,7 @@ class _Envs:
 
 
 def verify_dir(directory: str, *, replay: bool = True, images: bool = False, show_progress: bool = False) -> VerifyReport:
-    from tqdm import tqdm
+    from slim_envs.progress import progress_bar
     checks, caveats, replayed = [], set(), 0
     envs = _Envs()
     try:
@@ -73,8 +72,7 @@ def verify_dir(directory: str, *, replay: bool = True, images: bool = False, sho
             caveats |= _caveats(env_args)
             if replay:
                 todo = [c for c in file_checks if c.demo is not None and c.ok]
-                for c in tqdm(todo, unit="demo", desc=f"verify {path.name}", disable=not show_progress,
-                              file=sys.stderr, dynamic_ncols=True):
+                for c in progress_bar(todo, unit="demo", desc=f"verify {path.name}", disable=not show_progress):
                     problems = replay_demo(envs, path, c.demo, images=images)
                     replayed += 1
                     file_checks[file_checks.index(c)] = DemoCheck(c.file, c.demo, tuple(problems))

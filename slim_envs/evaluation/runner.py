@@ -286,6 +286,5 @@ def _policy_metadata(cfg: EvalConfig) -> dict:
 
 
 def _progress_bar(total: int, initial: int, enabled: bool):
-    from tqdm import tqdm
-    return tqdm(total=total, initial=initial, unit="ep", desc="eval", disable=not enabled, dynamic_ncols=True,
-                file=sys.stderr)
+    from slim_envs.progress import progress_bar
+    return progress_bar(total=total, initial=initial, unit="ep", desc="eval", disable=not enabled)

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import sys
 
 from slim_envs.leaderboard import storage
 
@@ -160,10 +159,9 @@ def _recorded_final_qpos(engine, entry_id: int) -> tuple[dict, dict]:
 
 def verify_entry(engine, ident, *, show_progress: bool = False, record: bool = True) -> Report:
     """Replay every episode of an entry; stores the outcome (shown on the board) unless ``record`` is off."""
-    from tqdm import tqdm
-
     from slim_envs.env import make
     from slim_envs.evaluation.provenance import package_digest
+    from slim_envs.progress import progress_bar
     entry = storage.get_entry(engine, ident)
     if not entry.has_action_logs:
         raise ValueError(f"entry {entry.id} ({entry.name!r}) has no action logs to replay; evaluate with "
@@ -173,7 +171,7 @@ def verify_entry(engine, ident, *, show_progress: bool = False, record: bool = T
     envs: dict = {}
     results = []
     try:
-        for rec in tqdm(records, unit="ep", desc="verify", disable=not show_progress, file=sys.stderr):
+        for rec in progress_bar(records, unit="ep", desc="verify", disable=not show_progress):
             cell = (rec["task"], rec["condition"])
             if cell not in envs:
                 envs[cell] = make(rec["task"], rec["condition"], rec["trial"], render=False)

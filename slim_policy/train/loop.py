@@ -31,6 +31,7 @@ from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader
 from tqdm import tqdm
 
+from slim_envs.progress import progress_bar
 from slim_policy.checkpoint import read_config, read_stats, resolve_checkpoint
 from slim_policy.config import SlimConfig, config_to_dict
 from slim_policy.ema import EmaEncoder
@@ -345,7 +346,7 @@ def _train(opts: TrainOptions, d: ddp.Dist, stop: threading.Event, on_step: Step
     saved, started, first_step, plotted = None, time.perf_counter(), s.pos.step, time.perf_counter()
     stopping = False
     log = open(metrics_path, "a") if d.main else None
-    bar = tqdm(total=s.total, initial=s.pos.step, disable=not d.main, desc=f"stage {opts.stage}", dynamic_ncols=True)
+    bar = progress_bar(total=s.total, initial=s.pos.step, disable=not d.main, desc=f"stage {opts.stage}")
     try:
         while s.pos.step < s.total and not stopping:
             for collated in _loader(s):
