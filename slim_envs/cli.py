@@ -191,6 +191,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    """The ``slim-envs`` console script (output piped into ``head`` ends it quietly)."""
+    from slim_envs.console import quiet_broken_pipe
+    return quiet_broken_pipe(_main, argv)
+
+
+def _main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

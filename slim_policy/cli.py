@@ -92,6 +92,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The ``slim-policy`` console script (output piped into ``head`` ends it quietly)."""
+    from slim_envs.console import quiet_broken_pipe
+    return quiet_broken_pipe(_main, argv)
+
+
+def _main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.run(args)
