@@ -111,8 +111,16 @@ def cmd_assets(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="slim-envs", description="slim-bench: a reproducible dm_control tabletop "
-                                "manipulation benchmark (5 tasks x 4 conditions x 10 trials).")
+    p = argparse.ArgumentParser(
+        prog="slim-envs", description="slim-bench: a reproducible dm_control tabletop manipulation benchmark "
+        "(5 tasks x 4 conditions x 10 trials).",
+        epilog="Scores: progress (100 x mean trial score, 95% bootstrap interval; it ranks the board) and "
+               "the success rate (% of trials that scored 1, 95% Wilson interval), in results.json, "
+               "results.md, `leaderboard show` and the rendered board (runs/leaderboard/ by default). "
+               "Python: slim_envs.make(task, condition, trial, cameras=..., image_size=...) for dm_env, "
+               "slim_envs.make_gym(task, condition, cameras=..., image_size=...) for Gymnasium with "
+               "LeRobot's conventions (info['is_success'], env.task_description, max_episode_steps; "
+               "vector envs supported).")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     s = sub.add_parser("list", help="tasks, conditions and policy specs")
@@ -127,7 +135,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", required=True, help="output PNG path")
     s.set_defaults(func=cmd_render)
 
-    s = sub.add_parser("eval", help="score a policy on the protocol")
+    s = sub.add_parser("eval", help="score a policy on the protocol (progress and success rate)")
     s.add_argument("--policy", default="expert", help="expert, random, noop, ws://HOST:PORT, pkg.mod:factory, slim:CKPT")
     s.add_argument("--tasks", default="all", help="comma list or 'all'")
     s.add_argument("--conditions", default="all", help="comma list or 'all'")

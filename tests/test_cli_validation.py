@@ -32,6 +32,7 @@ def test_eval_refuses_bad_numbers(tmp_path, args, words):
 
 @pytest.mark.parametrize("args, words", [
     (["--size", "0"], ["--size", "at least 16"]),
+    (["--size", "600"], ["--size", "at most 480"]),
     (["--trial", "-1"], ["--trial", ">= 0"]),
 ])
 def test_render_refuses_bad_numbers(tmp_path, args, words):

@@ -116,3 +116,9 @@ def test_show_and_render_have_the_success_column(board):
                         (html_page(board), cell)):
         assert "success % [95% CI]" in text and shown in text and "Wilson" in text
     assert 'id="success-by-task"' in html_page(board)
+
+
+def test_help_names_the_success_rate():
+    from slim_envs.cli import build_parser
+    text = " ".join(build_parser().format_help().split())
+    assert "success rate (% of trials that scored 1, 95% Wilson interval)" in text
