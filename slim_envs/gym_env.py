@@ -10,7 +10,9 @@ It follows LeRobot's env conventions, so LeRobot-style evaluation loops run on i
 - the registration's ``max_episode_steps`` is the task's horizon (Gymnasium's TimeLimit truncates at the
   same step the environment itself does);
 - ``gymnasium.vector.SyncVectorEnv`` / ``AsyncVectorEnv`` (or ``gymnasium.make_vec``) play the same
-  episodes as sequential runs: ``reset(seed=s)`` on a vector of n envs plays trials s .. s+n-1.
+  episodes as sequential runs: ``reset(seed=s)`` on a vector of n envs plays trials s .. s+n-1. With
+  MUJOCO_GL=egl, AsyncVectorEnv needs ``context="spawn"`` (EGL hangs after a fork; a forked worker is
+  refused with that advice, see ``slim_envs.rendering.forked_gl_error``).
 ``info`` also carries ``privileged`` (object poses, for experts/oracles), ``trial``, ``score`` and
 ``milestones`` (the milestones reached so far, with the step each was first verified).
 """

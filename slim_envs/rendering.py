@@ -16,6 +16,28 @@ import numpy as np
 
 RENDER_MODES = ("fast", "pretty")
 _PRETTY_SAMPLES = 4
+# Set in a child made by fork() after MuJoCo was loaded (this module imports it): EGL's state does not
+# survive a fork, and making a GL context there hangs (tested with Mesa's EGL, even when the parent never
+# rendered), so such a process is refused with the way out instead. Spawned processes are unaffected.
+_FORKED_AFTER_GL_LOAD = False
+
+
+def _after_fork_in_child() -> None:
+    global _FORKED_AFTER_GL_LOAD
+    _FORKED_AFTER_GL_LOAD = True
+
+
+os.register_at_fork(after_in_child=_after_fork_in_child)
+
+
+def forked_gl_error() -> str | None:
+    """Why this process cannot render (a fork after MuJoCo's EGL was loaded), or None."""
+    if _FORKED_AFTER_GL_LOAD and os.environ.get("MUJOCO_GL", "").lower() == "egl":
+        return ("this process was forked after MuJoCo loaded EGL (MUJOCO_GL=egl), and EGL cannot render in a "
+                "forked process (it hangs); start worker processes with multiprocessing's 'spawn' context, e.g. "
+                "gymnasium.vector.AsyncVectorEnv(env_fns, context='spawn') or gymnasium.make_vec(..., "
+                "vectorization_mode='async', vector_kwargs={'context': 'spawn'})")
+    return None
 
 
 def gl_help(exc: Exception) -> str:
@@ -31,6 +53,8 @@ class SceneRenderer:
     def __init__(self, model: mujoco.MjModel, height: int, width: int, mode: str = "fast"):
         if mode not in RENDER_MODES:
             raise ValueError(f"unknown render mode {mode!r}; valid modes: {', '.join(RENDER_MODES)}")
+        if forked_gl_error():
+            raise RuntimeError(forked_gl_error())
         self.mode = mode
         self._model = model
         # offsamples is read when the GL context is made, so set it just for the renderer's creation.

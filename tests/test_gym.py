@@ -175,3 +175,31 @@ def test_async_vector_env_matches_sequential_runs(sequential_digests):
     envs = gymnasium.vector.AsyncVectorEnv([functools.partial(slim_envs.make_gym, VECTOR_TASK)] * N_ENVS,
                                            context="spawn")
     assert _vector_digests(envs) == sequential_digests
+
+
+def _make_in_forked_child(queue) -> None:
+    try:
+        slim_envs.make_gym(VECTOR_TASK)
+        queue.put("built")
+    except RuntimeError as exc:
+        queue.put(str(exc))
+
+
+def test_a_forked_process_is_refused_with_the_way_out_not_left_hanging():
+    """EGL hangs in a process forked after MuJoCo loaded it (AsyncVectorEnv's default context on Linux):
+    such a process gets an error naming the spawn context instead."""
+    import multiprocessing
+    import os
+    if os.environ.get("MUJOCO_GL", "egl").lower() != "egl":
+        pytest.skip("the refusal is for MUJOCO_GL=egl")
+    ctx = multiprocessing.get_context("fork")
+    queue = ctx.Queue()
+    child = ctx.Process(target=_make_in_forked_child, args=(queue,))
+    child.start()
+    try:
+        message = queue.get(timeout=60)
+    finally:
+        child.join(timeout=10)
+        if child.is_alive():
+            child.kill()
+    assert "forked" in message and "context='spawn'" in message
