@@ -10,32 +10,36 @@ Images come out of MuJoCo upright (row 0 is the top of the picture); we never fl
 from __future__ import annotations
 
 import os
+import sys
 
 import mujoco
 import numpy as np
 
 RENDER_MODES = ("fast", "pretty")
 _PRETTY_SAMPLES = 4
-# Set in a child made by fork() after MuJoCo was loaded (this module imports it): EGL's state does not
-# survive a fork, and making a GL context there hangs (tested with Mesa's EGL, even when the parent never
-# rendered), so such a process is refused with the way out instead. Spawned processes are unaffected.
-_FORKED_AFTER_GL_LOAD = False
+# Set in a child made by fork() after this process had initialised an EGL display (any renderer made
+# one; it lives until exit): EGL's state does not survive a fork, and making a GL context there hangs
+# (with Mesa's EGL; e.g. AsyncVectorEnv's default fork context, whose parent builds one env to read its
+# spaces), so such a process is refused with the way out instead. A fork before any rendering, and
+# spawned processes, are unaffected. ``mujoco.egl.EGL_DISPLAY`` is MuJoCo's (pinned) module state.
+_FORKED_WITH_EGL_DISPLAY = False
 
 
 def _after_fork_in_child() -> None:
-    global _FORKED_AFTER_GL_LOAD
-    _FORKED_AFTER_GL_LOAD = True
+    global _FORKED_WITH_EGL_DISPLAY
+    egl = sys.modules.get("mujoco.egl")
+    _FORKED_WITH_EGL_DISPLAY = egl is not None and getattr(egl, "EGL_DISPLAY", None) is not None
 
 
 os.register_at_fork(after_in_child=_after_fork_in_child)
 
 
 def forked_gl_error() -> str | None:
-    """Why this process cannot render (a fork after MuJoCo's EGL was loaded), or None."""
-    if _FORKED_AFTER_GL_LOAD and os.environ.get("MUJOCO_GL", "").lower() == "egl":
-        return ("this process was forked after MuJoCo loaded EGL (MUJOCO_GL=egl), and EGL cannot render in a "
-                "forked process (it hangs); start worker processes with multiprocessing's 'spawn' context, e.g. "
-                "gymnasium.vector.AsyncVectorEnv(env_fns, context='spawn') or gymnasium.make_vec(..., "
+    """Why this process cannot render (forked from one with an EGL display), or None."""
+    if _FORKED_WITH_EGL_DISPLAY:
+        return ("this process was forked from one that had rendered with EGL (MUJOCO_GL=egl), and EGL cannot "
+                "render in such a process (it hangs); start worker processes with multiprocessing's 'spawn' "
+                "context, e.g. gymnasium.vector.AsyncVectorEnv(env_fns, context='spawn') or gymnasium.make_vec(..., "
                 "vectorization_mode='async', vector_kwargs={'context': 'spawn'})")
     return None
 

@@ -186,12 +186,14 @@ def _make_in_forked_child(queue) -> None:
 
 
 def test_a_forked_process_is_refused_with_the_way_out_not_left_hanging():
-    """EGL hangs in a process forked after MuJoCo loaded it (AsyncVectorEnv's default context on Linux):
-    such a process gets an error naming the spawn context instead."""
+    """EGL hangs in a process forked from one that has rendered (AsyncVectorEnv's default context on Linux
+    builds one env in the parent first): such a process gets an error naming the spawn context instead."""
     import multiprocessing
     import os
     if os.environ.get("MUJOCO_GL", "egl").lower() != "egl":
         pytest.skip("the refusal is for MUJOCO_GL=egl")
+    parent = slim_envs.make_gym(VECTOR_TASK)   # this process renders first, as AsyncVectorEnv's parent does
+    parent.reset(seed=0)
     ctx = multiprocessing.get_context("fork")
     queue = ctx.Queue()
     child = ctx.Process(target=_make_in_forked_child, args=(queue,))
@@ -202,4 +204,5 @@ def test_a_forked_process_is_refused_with_the_way_out_not_left_hanging():
         child.join(timeout=10)
         if child.is_alive():
             child.kill()
+        parent.close()
     assert "forked" in message and "context='spawn'" in message
