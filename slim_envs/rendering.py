@@ -39,8 +39,8 @@ def forked_gl_error() -> str | None:
     if _FORKED_WITH_EGL_DISPLAY:
         return ("this process was forked from one that had rendered with EGL (MUJOCO_GL=egl), and EGL cannot "
                 "render in such a process (it hangs); start worker processes with multiprocessing's 'spawn' "
-                "context, e.g. gymnasium.vector.AsyncVectorEnv(env_fns, context='spawn') or gymnasium.make_vec(..., "
-                "vectorization_mode='async', vector_kwargs={'context': 'spawn'})")
+                "context, e.g. gymnasium.vector.AsyncVectorEnv(env_fns, context='spawn') or "
+                "gymnasium.make_vec(..., vectorization_mode='async', vector_kwargs={'context': 'spawn'})")
     return None
 
 
