@@ -26,12 +26,11 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.vector.utils import shared_memory as _shared_memory
 
-from slim_envs.protocol import CONDITIONS, PROTOCOL_VERSION, TASKS
+from slim_envs.protocol import CONDITIONS, FULL_SCORE, PROTOCOL_VERSION, TASKS
 from slim_envs.spec import ACTION_DIM, CAMERAS, CONTROL_HZ, IMAGE_SIZE, PROPRIO_DIM, view_key
 
 PROPRIO_BOUND = 100.0
 INSTRUCTION_CHARSET = string.ascii_letters + string.digits + " ,.'-"
-FULL_SCORE = 1.0
 RENDER_MODES = ("rgb_array",)
 
 

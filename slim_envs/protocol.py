@@ -32,6 +32,7 @@ TASKS = ("carrot_in_bowl", "plate_stack", "toast_to_plate", "block_stack", "wipe
 CONDITIONS = ("nominal", "background", "lighting", "distractor")
 TRIALS_PER_CELL = 10
 MILESTONE_SCORES = (0.0, 0.5, 1.0)
+FULL_SCORE = MILESTONE_SCORES[-1]   # a trial that scores it succeeded (the success rate counts these)
 SPLITS = ("test", "val")     # "test": the evaluation trials every reported number uses; "val": for tuning
 
 

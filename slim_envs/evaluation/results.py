@@ -18,7 +18,7 @@ from slim_envs import protocol
 
 BOOTSTRAP_SAMPLES = 2000
 BOOTSTRAP_SEED = protocol.stable_seed("bootstrap")
-FULL_SCORE = 1.0
+FULL_SCORE = protocol.FULL_SCORE
 Z_95 = 1.959964   # standard normal quantile for a two-sided 95% interval
 
 
