@@ -67,7 +67,8 @@ def cmd_submit(args) -> int:
             return 0
     s = summarize({(r["task"], r["condition"], r["trial"]): r["score"] for r in sub.episodes}, sub.grid)
     print(f"stored entry {entry_id} {name!r}: overall progress {s.overall:.1f} "
-          f"[95% CI {s.overall_ci[0]:.1f}, {s.overall_ci[1]:.1f}] over {len(sub.episodes)} episodes"
+          f"[95% CI {s.overall_ci[0]:.1f}, {s.overall_ci[1]:.1f}], success rate {s.success:.1f}% "
+          f"[95% Wilson CI {s.success_ci[0]:.1f}, {s.success_ci[1]:.1f}] over {len(sub.episodes)} episodes"
           + (" (privileged observations)" if sub.uses_privileged else "")
           + (", with action logs (run `verify` to replay them)" if sub.action_logs else
              ", without action logs: listed as unverifiable, not ranked (re-run eval with --record-actions)"))
@@ -143,7 +144,8 @@ def add_leaderboard_parser(subparsers) -> None:
                    help="accept a sub-grid of the protocol (or off-protocol images); shown apart, not ranked")
     s.set_defaults(func=cmd_submit)
 
-    s = sub.add_parser("show", help="entries ranked by overall progress, with 95%% bootstrap intervals")
+    s = sub.add_parser("show", help="entries ranked by overall progress (95%% bootstrap intervals), with the "
+                                    "success rate beside it (95%% Wilson intervals)")
     s.add_argument("--format", choices=("table", "md", "json"), default="table")
     s.set_defaults(func=cmd_show)
 
@@ -168,7 +170,10 @@ def add_leaderboard_parser(subparsers) -> None:
     s.set_defaults(func=cmd_verify)
 
     s = sub.add_parser("render", help="write the static board: index.html, leaderboard.md, leaderboard.png")
-    s.add_argument("--out", default=None, help="output folder (default: leaderboard/ at the repository top)")
+    s.add_argument("--out", default=None,
+                   help="output folder (default: runs/leaderboard/ at the repository top, which git ignores; "
+                        "the committed board in leaderboard/ is regenerated on purpose: --out leaderboard, "
+                        "or `make board`)")
     s.set_defaults(func=cmd_render)
 
     for p in sub.choices.values():
