@@ -5,6 +5,8 @@
     slim-envs demos verify DIR [--no-replay] [--images]
     slim-envs demos rerender DIR --condition C --out DIR2
     slim-envs demos info DIR                  (also writes DIR/stats.json)
+    slim-envs demos export DIR --format {lerobot,robomimic} --out OUT [--image-size N]
+                                              (slim_envs.demos.export)
 
 File layout: ``slim_envs.demos.layout`` (robomimic/LIBERO style, one HDF5 file per task x condition).
 

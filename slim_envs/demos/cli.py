@@ -1,4 +1,4 @@
-"""``slim-envs demos [generate options] | demos {verify,rerender,info} ...``.
+"""``slim-envs demos [generate options] | demos {verify,rerender,info,export} ...``.
 
 ``slim-envs demos --tasks all --per-task 150 --out DIR`` generates (the bare form the docs use); the
 subcommands work on a generated directory. Heavy imports happen inside the commands so that building the
@@ -73,6 +73,20 @@ def cmd_info(args) -> int:
     return 0
 
 
+def cmd_export(args) -> int:
+    from slim_envs.demos.export import export
+    result = export(args.dir, args.format, args.out, image_size=args.image_size, force=args.force)
+    if args.format == "lerobot":
+        print(f"{args.out}: LeRobotDataset {result['codebase_version']}, {result['total_episodes']} episodes, "
+              f"{result['total_frames']} frames at {result['fps']} fps, {result['total_tasks']} task(s); "
+              f"read it with lerobot's LeRobotDataset(repo_id, root={str(args.out)!r})")
+    else:
+        for r in result:
+            print(f"{args.out}/{r['file']}: {r['demos']} demos, {r['steps']} steps (mask/train {r['train']}, "
+                  f"mask/valid {r['valid']})")
+    return 0
+
+
 def add_demos_parser(subparsers) -> None:
     p = subparsers.add_parser("demos", help="generate, verify, rerender and describe expert demonstrations (HDF5)",
                               description="Generate demonstrations with the scripted experts (the bare form), or "
@@ -119,3 +133,16 @@ def add_demos_parser(subparsers) -> None:
     s = sub.add_parser("info", help="counts, lengths, sizes and action statistics (writes DIR/stats.json)")
     s.add_argument("dir")
     s.set_defaults(func=cmd_info)
+
+    s = sub.add_parser("export", help="convert to a LeRobotDataset v3.0 (parquet + mp4) or robomimic HDF5",
+                       description="Export every demo of DIR. lerobot: one LeRobotDataset v3.0 (lerobot >= 0.4) "
+                       "with all tasks, one mp4 per view at 20 fps. robomimic: one HDF5 per task file with "
+                       "decoded uint8 views, next_obs and mask/train, mask/valid (robomimic 0.3 SequenceDataset). "
+                       "Frames stay upright (row 0 the top).")
+    s.add_argument("dir", help="a directory of demo files (slim-envs demos --out DIR)")
+    s.add_argument("--format", choices=("lerobot", "robomimic"), required=True)
+    s.add_argument("--out", required=True, help="output directory (written whole: OUT.partial, then renamed)")
+    s.add_argument("--image-size", type=_positive, default=None,
+                   help="resize views to N x N pixels (default: as stored)")
+    s.add_argument("--force", action="store_true", help="replace OUT if it exists")
+    s.set_defaults(func=cmd_export)
