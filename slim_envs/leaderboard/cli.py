@@ -109,12 +109,14 @@ def cmd_verify(args) -> int:
 @_database_errors
 def cmd_render(args) -> int:
     from slim_envs.leaderboard.board import build_board
-    from slim_envs.leaderboard.render import render
+    from slim_envs.leaderboard.render import DEFAULT_DIR
+    from slim_envs.leaderboard.site import DEFAULT_RUNS, write_site
     from slim_envs.leaderboard.storage import list_entries
+    out = args.out or DEFAULT_DIR
     with _database(args) as engine:
         board = build_board(list_entries(engine))
-    paths = render(board, args.out)
-    print("wrote " + ", ".join(str(p) for p in paths.values()))
+        paths = write_site(board, engine, out, runs=args.runs or [DEFAULT_RUNS])
+    print("wrote " + ", ".join(str(p) for p in paths.values()) + f" (open {paths['html']})")
     return 0
 
 
@@ -156,8 +158,14 @@ def add_leaderboard_parser(subparsers) -> None:
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=cmd_verify)
 
-    s = sub.add_parser("render", help="write the static board: index.html, leaderboard.md, leaderboard.png")
-    s.add_argument("--out", default=None, help="output folder (default: leaderboard/ at the repository top)")
+    s = sub.add_parser("render", help="write the board as a static site: index.html (+ .md, .png), a page per "
+                                      "entry (heat map, episodes, videos) and per pair of entries (paired comparison)")
+    s.add_argument("--out", default=None,
+                   help="site folder (default: runs/leaderboard/ at the repository top, which git ignores; "
+                        "--out leaderboard regenerates the committed board)")
+    s.add_argument("--runs", action="append", default=None, metavar="DIR",
+                   help="where to look for the runs (OUT folders of `slim-envs eval`) whose videos the entry pages "
+                        "link; repeatable (default: runs/ at the repository top)")
     s.set_defaults(func=cmd_render)
 
     for p in sub.choices.values():

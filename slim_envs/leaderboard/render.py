@@ -16,7 +16,9 @@ from slim_envs.leaderboard.names import MAX_NOTES_CHARS, cell_text
 from slim_envs.leaderboard.tables import LEGEND, UNVERIFIABLE_TITLE, columns, format_markdown
 
 HTML_NAME, MD_NAME, PNG_NAME = "index.html", "leaderboard.md", "leaderboard.png"
-DEFAULT_DIR = Path(__file__).resolve().parents[2] / "leaderboard"
+# Where `render` writes unless told: runs/ is git-ignored, so rendering leaves the working tree clean; the
+# committed board in leaderboard/ is regenerated on purpose with `render --out leaderboard`.
+DEFAULT_DIR = Path(__file__).resolve().parents[2] / "runs" / "leaderboard"
 
 _CSS = """
 body { font-family: system-ui, sans-serif; margin: 2em; color: #222; }
@@ -30,18 +32,21 @@ p.legend { font-size: 13px; color: #555; max-width: 60em; }
 """
 
 
-def _cell(header: str, text: str) -> str:
+def _cell(header: str, text: str, href: str | None = None) -> str:
     cls = ' class="name"' if header == "name" else (' class="text"' if header == "shown apart because" else "")
+    if header == "name" and href:
+        return f'<td{cls}><a href="{html.escape(href)}">{html.escape(text)}</a></td>'
     return f"<td{cls}>{html.escape(text)}</td>"
 
 
-def _table(board: Board, rows, apart: bool, table_id: str) -> str:
+def _table(board: Board, rows, apart: bool, table_id: str, entry_links: bool = False) -> str:
     cols = columns(board, apart)
     head = "".join(('<th class="name">' if h == "name" else "<th>") + f"{html.escape(h)}</th>" for h, _ in cols)
     body = []
     for r in rows:
         cls = ' class="privileged"' if r.entry.uses_privileged else ""
-        body.append(f"<tr{cls}>" + "".join(_cell(h, fn(r)) for h, fn in cols) + "</tr>")
+        href = f"entries/{r.entry.id}.html" if entry_links else None
+        body.append(f"<tr{cls}>" + "".join(_cell(h, fn(r), href) for h, fn in cols) + "</tr>")
     return f'<table id="{table_id}"><thead><tr>{head}</tr></thead><tbody>{"".join(body)}</tbody></table>'
 
 
@@ -62,14 +67,18 @@ def _notes(board: Board) -> str:
     return f"<h2>Notes</h2><ul>{''.join(items)}</ul>" if items else ""
 
 
-def html_page(board: Board, chart_name: str = PNG_NAME) -> str:
+def html_page(board: Board, chart_name: str = PNG_NAME, entry_links: bool = False) -> str:
+    """The board's page; ``entry_links``: names link to entries/<id>.html (the site writes those pages)."""
     when = dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
-    ranked = _table(board, board.ranked, False, "ranked") if board.ranked else "<p>No ranked entries yet.</p>"
-    apart = ("<h2>Shown apart (not ranked)</h2>" + _table(board, board.apart, True, "apart")) if board.apart else ""
+    links = entry_links
+    ranked = _table(board, board.ranked, False, "ranked", links) if board.ranked else "<p>No ranked entries yet.</p>"
+    apart = ("<h2>Shown apart (not ranked)</h2>" + _table(board, board.apart, True, "apart", links)) if board.apart else ""
     if board.unverifiable:
         apart += (f"<h2>{html.escape(UNVERIFIABLE_TITLE)}</h2>"
-                  + _table(board, board.unverifiable, True, "unverifiable"))
-    legend = html.escape(LEGEND) + " Rows tinted orange used privileged observations."
+                  + _table(board, board.unverifiable, True, "unverifiable", links))
+    legend = html.escape(LEGEND) + " Rows tinted orange used privileged observations." + (
+        " Each name links to the entry's page: its task x condition heat map, every episode and the paired "
+        "comparison with every other entry." if entry_links else "")
     return f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>slim-bench leaderboard</title>
 <style>{_CSS}</style></head>
@@ -89,11 +98,12 @@ def html_page(board: Board, chart_name: str = PNG_NAME) -> str:
 """
 
 
-def render(board: Board, out_dir: Path | None = None) -> dict[str, Path]:
+def render(board: Board, out_dir: Path | None = None, entry_links: bool = False) -> dict[str, Path]:
+    """The board's own files (page, Markdown, chart); ``leaderboard.site`` adds the per-entry pages."""
     out = Path(out_dir) if out_dir is not None else DEFAULT_DIR
     out.mkdir(parents=True, exist_ok=True)
     paths = {"html": out / HTML_NAME, "markdown": out / MD_NAME, "chart": out / PNG_NAME}
     write_chart(board, paths["chart"])
     paths["markdown"].write_text(format_markdown(board))
-    paths["html"].write_text(html_page(board))
+    paths["html"].write_text(html_page(board, entry_links=entry_links))
     return paths

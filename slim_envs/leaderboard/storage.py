@@ -44,6 +44,7 @@ class Entry:
     errored: int
     verified: bool | None   # the latest verify: True (replayed exactly), False (mismatch), None (never)
     protocol_version: int = protocol.PROTOCOL_VERSION
+    content_sha256: str = ""   # of the results file (validate.content_sha256): finds the run it came from
 
     @property
     def ranked(self) -> bool:
@@ -144,7 +145,7 @@ def _entry(row, scores: dict, errored: int, verified) -> Entry:
                  model_size_m=row.model_size_m, latency_ms=row.latency_ms, submitted_at=row.submitted_at,
                  has_action_logs=bool(row.has_action_logs), package_sha256=row.package_sha256,
                  assets_sha256=row.assets_sha256, mujoco_version=row.mujoco_version, scores=scores,
-                 errored=errored, verified=verified)
+                 errored=errored, verified=verified, content_sha256=row.content_sha256)
 
 
 def list_entries(engine, ids=None) -> list[Entry]:
@@ -187,13 +188,14 @@ def get_entry(engine, ident) -> Entry:
     return found[0]
 
 
-def episode_records(engine, entry_id: int) -> list[dict]:
-    """The stored episodes of an entry, with their action logs (None where there are none)."""
+def episode_records(engine, entry_id: int, *, actions: bool = True) -> list[dict]:
+    """The stored episodes of an entry, with their action logs (None where there are none; always None
+    with ``actions=False``, which reads no log)."""
     with engine.connect() as conn:
         eps = conn.execute(sa.select(episodes).where(episodes.c.submission_id == entry_id)
                            .order_by(episodes.c.task, episodes.c.condition, episodes.c.trial)).mappings().all()
         blobs = {(r.task, r.condition, r.trial): (r.actions_npy, r.sha256) for r in conn.execute(
-            sa.select(action_logs).where(action_logs.c.submission_id == entry_id))}
+            sa.select(action_logs).where(action_logs.c.submission_id == entry_id))} if actions else {}
     out = []
     for e in eps:
         rec = dict(e)
