@@ -95,7 +95,7 @@ def test_cli_lists_the_demos_commands(capsys):
     with pytest.raises(SystemExit):
         cli_main(["demos", "--help"])
     text = capsys.readouterr().out
-    for word in ("verify", "rerender", "info", "--per-task", "--workers", "--backend", "--image-size", "--conditions"):
+    for word in ("verify", "rerender", "info", "export", "--per-task", "--workers", "--backend", "--image-size", "--conditions"):
         assert word in text
 
 

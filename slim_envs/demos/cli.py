@@ -88,7 +88,8 @@ def cmd_export(args) -> int:
 
 
 def add_demos_parser(subparsers) -> None:
-    p = subparsers.add_parser("demos", help="generate, verify, rerender and describe expert demonstrations (HDF5)",
+    p = subparsers.add_parser("demos", help="generate, verify, rerender, describe and export expert demonstrations "
+                              "(HDF5; exports: LeRobotDataset v3.0, robomimic)",
                               description="Generate demonstrations with the scripted experts (the bare form), or "
                               "work on a generated directory with a subcommand.")
     p.add_argument("--tasks", default="all", help="comma list or 'all' (the tasks implemented now)")
