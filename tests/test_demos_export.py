@@ -181,3 +181,23 @@ def test_export_refuses_an_existing_out_unless_forced(ref, tmp_path, capsys):
     assert cli_main(["demos", "export", str(ref), "--format", "lerobot", "--out", str(out), "--force"]) == 0
     assert "LeRobotDataset v3.0, 2 episodes" in capsys.readouterr().out
     assert (out / "meta/info.json").exists() and not (tmp_path / "taken.partial").exists()
+
+
+def test_a_failed_export_leaves_neither_out_nor_a_partial_folder(ref, tmp_path, monkeypatch):
+    def breaks_after_one(files, **kw):
+        yield next(iter_demos(files, **kw))
+        raise OSError("disk full")
+    monkeypatch.setattr(lr, "iter_demos", breaks_after_one)
+    with pytest.raises(OSError, match="disk full"):
+        export(ref, "lerobot", tmp_path / "out")
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+def test_a_directory_without_demo_files_is_refused(tmp_path):
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(FileNotFoundError, match="no demo files"):
+        export(tmp_path / "empty", "lerobot", tmp_path / "out")
+    (tmp_path / "bad").mkdir()
+    (tmp_path / "bad" / "x.hdf5").write_bytes(b"not hdf5")
+    with pytest.raises(ValueError, match="cannot be opened as HDF5"):
+        export(tmp_path / "bad", "robomimic", tmp_path / "out")

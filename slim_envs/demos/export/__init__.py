@@ -33,7 +33,11 @@ def export(directory: str | Path, fmt: str, out: str | Path, *, image_size: int 
     partial = out.with_name(out.name + ".partial")
     shutil.rmtree(partial, ignore_errors=True)
     partial.mkdir(parents=True)
-    result = (lerobot if fmt == "lerobot" else robomimic).export(files, partial, image_size)
+    try:
+        result = (lerobot if fmt == "lerobot" else robomimic).export(files, partial, image_size)
+    except BaseException:
+        shutil.rmtree(partial, ignore_errors=True)
+        raise
     if out.exists():
         shutil.rmtree(out)
     partial.rename(out)

@@ -187,6 +187,12 @@ class LeRobotWriter:
             slot.advance()
         return meta
 
+    def close_videos(self) -> None:
+        """Finish the open video files (and their ffmpeg processes); also what a failed export calls."""
+        for writer in self._writers.values():
+            writer.close()
+        self._writers.clear()
+
     def _flush_data(self) -> None:
         import pyarrow as pa
         import pyarrow.parquet as pq
@@ -202,9 +208,7 @@ class LeRobotWriter:
         import pyarrow as pa
         import pyarrow.parquet as pq
         self._flush_data()
-        for writer in self._writers.values():
-            writer.close()
-        self._writers.clear()
+        self.close_videos()
         meta = self.out / "meta"
         (meta / "episodes/chunk-000").mkdir(parents=True, exist_ok=True)
         pq.write_table(pa.Table.from_pylist(self.episodes), self.out / EPISODES_PATH.format(chunk_index=0, file_index=0))
@@ -244,6 +248,10 @@ def export(files: list[SourceFile], out: Path, image_size: int | None = None) ->
     """Write the dataset into ``out`` (an empty directory); returns info.json's contents."""
     size = image_size or files[0].image_size
     writer = LeRobotWriter(out, size)
-    for demo in iter_demos(files, image_size=size):
-        writer.add(demo)
+    try:
+        for demo in iter_demos(files, image_size=size):
+            writer.add(demo)
+    except BaseException:
+        writer.close_videos()
+        raise
     return writer.finish(files)
