@@ -75,7 +75,8 @@ def cmd_info(args) -> int:
 
 def cmd_export(args) -> int:
     from slim_envs.demos.export import export
-    result = export(args.dir, args.format, args.out, image_size=args.image_size, force=args.force)
+    result = export(args.dir, args.format, args.out, image_size=args.image_size, force=args.force,
+                    show_progress=not args.quiet)
     if args.format == "lerobot":
         print(f"{args.out}: LeRobotDataset {result['codebase_version']}, {result['total_episodes']} episodes, "
               f"{result['total_frames']} frames at {result['fps']} fps, {result['total_tasks']} task(s); "
@@ -146,4 +147,5 @@ def add_demos_parser(subparsers) -> None:
     s.add_argument("--image-size", type=_positive, default=None,
                    help="resize views to N x N pixels (default: as stored)")
     s.add_argument("--force", action="store_true", help="replace OUT if it exists")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=cmd_export)

@@ -17,7 +17,7 @@ FORMATS = ("lerobot", "robomimic")
 
 
 def export(directory: str | Path, fmt: str, out: str | Path, *, image_size: int | None = None,
-           force: bool = False):
+           force: bool = False, show_progress: bool = False):
     from slim_envs.demos.export import lerobot, robomimic
     from slim_envs.demos.export.source import scan
     if fmt not in FORMATS:
@@ -34,7 +34,7 @@ def export(directory: str | Path, fmt: str, out: str | Path, *, image_size: int 
     shutil.rmtree(partial, ignore_errors=True)
     partial.mkdir(parents=True)
     try:
-        result = (lerobot if fmt == "lerobot" else robomimic).export(files, partial, image_size)
+        result = (lerobot if fmt == "lerobot" else robomimic).export(files, partial, image_size, show_progress)
     except BaseException:
         shutil.rmtree(partial, ignore_errors=True)
         raise

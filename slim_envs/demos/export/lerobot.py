@@ -244,12 +244,12 @@ class LeRobotWriter:
         }
 
 
-def export(files: list[SourceFile], out: Path, image_size: int | None = None) -> dict:
+def export(files: list[SourceFile], out: Path, image_size: int | None = None, show_progress: bool = False) -> dict:
     """Write the dataset into ``out`` (an empty directory); returns info.json's contents."""
     size = image_size or files[0].image_size
     writer = LeRobotWriter(out, size)
     try:
-        for demo in iter_demos(files, image_size=size):
+        for demo in iter_demos(files, image_size=size, show_progress=show_progress):
             writer.add(demo)
     except BaseException:
         writer.close_videos()

@@ -26,7 +26,7 @@ import h5py
 import numpy as np
 
 from slim_envs.demos import layout
-from slim_envs.demos.export.source import SourceFile, read_demo
+from slim_envs.demos.export.source import SourceFile, progress_bar, read_demo
 from slim_envs.demos.frames import GZIP
 
 VALID_EVERY = 10
@@ -70,7 +70,7 @@ def _write_demo(data: h5py.Group, name: str, src_group: h5py.Group, file: str, i
     return demo.length
 
 
-def export_file(src: SourceFile, path: Path, image_size: int | None = None) -> dict:
+def export_file(src: SourceFile, path: Path, image_size: int | None = None, bar=None) -> dict:
     size = image_size or src.image_size
     env_args = dict(src.env_args)
     env_args["env_kwargs"] = {**env_args["env_kwargs"], "image_size": size}
@@ -83,6 +83,8 @@ def export_file(src: SourceFile, path: Path, image_size: int | None = None) -> d
         data = out.create_group("data")
         for name in src.demos:
             total += _write_demo(data, name, f["data"][name], src.path.name, size)
+            if bar is not None:
+                bar.update()
         data.attrs["total"] = total
         data.attrs["env_args"] = json.dumps(env_args, sort_keys=True)
         train, valid = split(list(src.demos))
@@ -92,5 +94,6 @@ def export_file(src: SourceFile, path: Path, image_size: int | None = None) -> d
     return {"file": path.name, "demos": len(src.demos), "steps": total, "train": len(train), "valid": len(valid)}
 
 
-def export(files: list[SourceFile], out: Path, image_size: int | None = None) -> list[dict]:
-    return [export_file(src, Path(out) / src.path.name, image_size) for src in files]
+def export(files: list[SourceFile], out: Path, image_size: int | None = None, show_progress: bool = False) -> list[dict]:
+    with progress_bar(files, "export", show_progress) as bar:
+        return [export_file(src, Path(out) / src.path.name, image_size, bar) for src in files]

@@ -102,8 +102,16 @@ def read_demo(group: h5py.Group, file: str, *, views: bool = True, image_size: i
                       views=decoded)
 
 
-def iter_demos(files: list[SourceFile], *, views: bool = True, image_size: int | None = None) -> Iterator[SourceDemo]:
-    for src in files:
-        with h5py.File(src.path, "r") as f:
-            for name in src.demos:
-                yield read_demo(f["data"][name], src.path.name, views=views, image_size=image_size)
+def progress_bar(files: list[SourceFile], desc: str, enabled: bool):
+    from tqdm import tqdm
+    return tqdm(total=sum(len(f.demos) for f in files), unit="demo", desc=desc, disable=not enabled, leave=False)
+
+
+def iter_demos(files: list[SourceFile], *, views: bool = True, image_size: int | None = None,
+               show_progress: bool = False) -> Iterator[SourceDemo]:
+    with progress_bar(files, "export", show_progress) as bar:
+        for src in files:
+            with h5py.File(src.path, "r") as f:
+                for name in src.demos:
+                    yield read_demo(f["data"][name], src.path.name, views=views, image_size=image_size)
+                    bar.update()
