@@ -47,12 +47,21 @@ def _run(cmd, timeout=1800) -> subprocess.CompletedProcess:
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
 
 
+def _missing_ffmpeg(stderr: str) -> bool:
+    return "torchcodec" in stderr and "libav" in stderr
+
+
 def ensure(venv: Path, steps, check: str) -> tuple[str | None, str]:
-    """(python of the venv, a note): the venv is built when its check import fails. (None, why) when it
-    cannot be built or imported here."""
+    """(python of the venv, a note): the venv is (re)built when its check import fails for another reason
+    than missing system libraries. (None, why) when it cannot be built or imported here."""
     python = venv / "bin" / "python"
-    if python.exists() and _run([str(python), "-c", check]).returncode == 0:
-        return str(python), f"reused {venv}"
+    ffmpeg_hint = f"torchcodec needs FFmpeg's shared libraries: apt-get install {FFMPEG_LIBS}"
+    if python.exists():
+        res = _run([str(python), "-c", check])
+        if res.returncode == 0:
+            return str(python), f"reused {venv}"
+        if _missing_ffmpeg(res.stderr):
+            return None, ffmpeg_hint
     start = time.monotonic()
     made = _run([sys.executable, "-m", "venv", "--clear", str(venv)])
     if made.returncode:
@@ -63,9 +72,9 @@ def ensure(venv: Path, steps, check: str) -> tuple[str | None, str]:
             return None, f"pip install {' '.join(step)} failed in {venv}: {res.stderr[-1500:]}"
     imported = _run([str(python), "-c", check])
     if imported.returncode:
-        hint = f" (torchcodec needs FFmpeg's shared libraries: apt-get install {FFMPEG_LIBS})" \
-            if "torchcodec" in imported.stderr else ""
-        return None, f"{check!r} fails in {venv}{hint}: {imported.stderr[-800:]}"
+        if _missing_ffmpeg(imported.stderr):
+            return None, ffmpeg_hint
+        return None, f"{check!r} fails in {venv}: {imported.stderr[-800:]}"
     return str(python), f"built {venv} in {time.monotonic() - start:.0f} s"
 
 
