@@ -17,12 +17,6 @@ from __future__ import annotations
 CONTROL_HZ = 20                 # control steps per second
 CONTROL_DT = 1.0 / CONTROL_HZ   # seconds per control step
 ACTION_DIM = 7
-# Action components: (name, start, stop), as the module docstring describes them.
-ACTION_LAYOUT = (
-    ("ee_dpos", 0, 3),          # x, y, z in the world frame
-    ("ee_drot", 3, 6),          # axis-angle x, y, z in the world frame
-    ("gripper", 6, 7),          # -1 open ... +1 closed
-)
 # numpy dtype kinds an action may arrive as: signed and unsigned integers and floats (not bool, complex, text).
 REAL_DTYPE_KINDS = "iuf"
 IMAGE_SIZE = 224
@@ -42,3 +36,10 @@ PROPRIO_LAYOUT = (
     ("finger_qpos", 14, 17),    # the 3 finger joint angles, radians
 )
 PROPRIO_DIM = PROPRIO_LAYOUT[-1][2]
+
+# Action components: (name, start, stop), as the module docstring describes them.
+ACTION_LAYOUT = (
+    ("ee_dpos", 0, 3),          # x, y, z in the world frame
+    ("ee_drot", 3, 6),          # axis-angle x, y, z in the world frame
+    ("gripper", 6, 7),          # -1 open ... +1 closed
+)
