@@ -161,8 +161,9 @@ def add_leaderboard_parser(subparsers) -> None:
     s = sub.add_parser("render", help="write the board as a static site: index.html (+ .md, .png), a page per "
                                       "entry (heat map, episodes, videos) and per pair of entries (paired comparison)")
     s.add_argument("--out", default=None,
-                   help="site folder (default: runs/leaderboard/ at the repository top, which git ignores; "
-                        "--out leaderboard regenerates the committed board)")
+                   help="output folder (default: runs/leaderboard/ at the repository top, which git ignores; "
+                        "the committed board in leaderboard/ is regenerated on purpose: --out leaderboard, "
+                        "or `make board`)")
     s.add_argument("--runs", action="append", default=None, metavar="DIR",
                    help="where to look for the runs (OUT folders of `slim-envs eval`) whose videos the entry pages "
                         "link; repeatable (default: runs/ at the repository top)")

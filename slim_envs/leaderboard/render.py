@@ -16,9 +16,12 @@ from slim_envs.leaderboard.names import MAX_NOTES_CHARS, cell_text
 from slim_envs.leaderboard.tables import LEGEND, UNVERIFIABLE_TITLE, columns, format_markdown
 
 HTML_NAME, MD_NAME, PNG_NAME = "index.html", "leaderboard.md", "leaderboard.png"
-# Where `render` writes unless told: runs/ is git-ignored, so rendering leaves the working tree clean; the
-# committed board in leaderboard/ is regenerated on purpose with `render --out leaderboard`.
-DEFAULT_DIR = Path(__file__).resolve().parents[2] / "runs" / "leaderboard"
+_REPO = Path(__file__).resolve().parents[2]
+# Where `render` writes unless told: git ignores runs/, so rendering (as `make run` does) leaves the
+# working tree clean. The committed board in leaderboard/ is regenerated only on purpose
+# (`render --out leaderboard`, or `make board`).
+DEFAULT_DIR = _REPO / "runs" / "leaderboard"
+COMMITTED_DIR = _REPO / "leaderboard"
 
 _CSS = """
 body { font-family: system-ui, sans-serif; margin: 2em; color: #222; }
