@@ -50,3 +50,10 @@ PROPRIO_LAYOUT = (
     ("finger_qpos", 14, 17),    # the 3 finger joint angles, radians
 )
 PROPRIO_DIM = PROPRIO_LAYOUT[-1][2]
+
+# Action components: (name, start, stop), as the module docstring describes them.
+ACTION_LAYOUT = (
+    ("ee_dpos", 0, 3),          # x, y, z in the world frame
+    ("ee_drot", 3, 6),          # axis-angle x, y, z in the world frame
+    ("gripper", 6, 7),          # -1 open ... +1 closed
+)
