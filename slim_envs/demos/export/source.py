@@ -18,6 +18,7 @@ import numpy as np
 from slim_envs.demos import layout
 from slim_envs.demos.check import demo_files, open_demo_file
 from slim_envs.demos.frames import FrameReader
+from slim_envs.progress import progress_bar as shared_progress_bar
 
 
 def _text(value) -> str:
@@ -103,8 +104,8 @@ def read_demo(group: h5py.Group, file: str, *, views: bool = True, image_size: i
 
 
 def progress_bar(files: list[SourceFile], desc: str, enabled: bool):
-    from tqdm import tqdm
-    return tqdm(total=sum(len(f.demos) for f in files), unit="demo", desc=desc, disable=not enabled, leave=False)
+    return shared_progress_bar(total=sum(len(f.demos) for f in files), unit="demo", desc=desc,
+                               disable=not enabled, leave=False)
 
 
 def iter_demos(files: list[SourceFile], *, views: bool = True, image_size: int | None = None,
