@@ -24,7 +24,9 @@ condition (paired twins); the perturbation draws from its own stream so it canno
 """
 from __future__ import annotations
 
+import dataclasses
 import hashlib
+import numbers
 
 PROTOCOL_VERSION = 2
 SEED_SCHEME = "slim-bench/v1"   # the seed hash's prefix; kept from protocol 1 so layouts stay the same
@@ -42,31 +44,86 @@ def stable_seed(namespace: str, *parts: str) -> int:
     return int.from_bytes(hashlib.sha256(text.encode("utf-8")).digest()[:8], "little")
 
 
-def _namespace(kind: str, demo: bool, split: str) -> str:
+#: the seed streams: "test" and "val" are the evaluation splits; "demo" is the demonstrations' own stream
+SEED_STREAMS = SPLITS + ("demo",)
+
+
+def seed_stream(demo: bool, split: str) -> str:
+    """The seed stream of the older ``demo=, split=`` keywords."""
     check_name("split", split, SPLITS)
     if demo:
         if split != "test":
             raise ValueError(f"demo=True has its own seed stream; it takes no split (got {split!r})")
-        return f"demo-{kind}"
-    return kind if split == "test" else f"{split}-{kind}"
+        return "demo"
+    return split
 
 
+def scene_seed(task: str, condition: str) -> int:
+    """The seed of a condition's scene edits (before compile): trial-independent, so one compiled scene
+    serves every trial."""
+    return stable_seed("scene", task, condition)
+
+
+@dataclasses.dataclass(frozen=True)
+class EpisodeSeeds:
+    """Every seed of one episode, derived in this one place; the task draws from them and the episode
+    record reports them (``record()``).
+
+    ``split`` names the seed stream: "test" (the protocol's trials), "val" (held-out tuning trials) or
+    "demo" (demonstration candidates, never an evaluation trial)."""
+
+    task: str
+    trial: int
+    condition: str = "nominal"
+    split: str = "test"
+
+    def __post_init__(self):
+        object.__setattr__(self, "trial", check_trial(self.trial))
+        check_name("seed stream", self.split, SEED_STREAMS)
+
+    def _namespace(self, kind: str) -> str:
+        return kind if self.split == "test" else f"{self.split}-{kind}"
+
+    @property
+    def layout(self) -> int:
+        """Task-object layout; no condition in it, so trial i has one layout in every condition."""
+        return stable_seed(self._namespace("layout"), self.task, str(self.trial))
+
+    @property
+    def perturbation(self) -> int:
+        """The condition's per-episode draws (its own stream: it cannot shift the layout)."""
+        return stable_seed(self._namespace("perturbation"), self.task, str(self.trial), self.condition)
+
+    @property
+    def policy(self) -> int:
+        """Passed to ``policy.reset(instruction, seed=...)``."""
+        return stable_seed(self._namespace("policy"), self.task, str(self.trial), self.condition)
+
+    @property
+    def scene(self) -> int:
+        return scene_seed(self.task, self.condition)
+
+    def record(self) -> dict[str, int]:
+        """The seed fields of an episode record (results.json ``per_episode``)."""
+        return {"seed": self.layout, "perturbation_seed": self.perturbation, "policy_seed": self.policy}
+
+
+# The single seeds by name (the documented derivation above); the same numbers as EpisodeSeeds's.
 def layout_seed(task: str, trial: int, *, demo: bool = False, split: str = "test") -> int:
-    return stable_seed(_namespace("layout", demo, split), task, str(trial))
+    return EpisodeSeeds(task, trial, split=seed_stream(demo, split)).layout
 
 
 def perturbation_seed(task: str, trial: int, condition: str, *, demo: bool = False, split: str = "test") -> int:
-    return stable_seed(_namespace("perturbation", demo, split), task, str(trial), condition)
+    return EpisodeSeeds(task, trial, condition, seed_stream(demo, split)).perturbation
 
 
 def policy_seed(task: str, trial: int, condition: str, *, demo: bool = False, split: str = "test") -> int:
-    return stable_seed(_namespace("policy", demo, split), task, str(trial), condition)
+    return EpisodeSeeds(task, trial, condition, seed_stream(demo, split)).policy
 
 
 def check_trial(trial) -> int:
     """``trial`` as an int if it is an integer >= 0, else a ValueError in one sentence. Floats are refused
     even when whole: the seeds hash the trial's text, so 0.0 would name another layout than 0."""
-    import numbers
     if isinstance(trial, bool) or not isinstance(trial, numbers.Integral):
         raise ValueError(f"trial must be an integer >= 0, got {trial!r} ({type(trial).__name__})")
     if trial < 0:

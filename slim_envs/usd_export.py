@@ -34,7 +34,7 @@ def export_usd(task: str, out: str | Path, *, condition: str = "nominal", trial:
         exporter.update_scene(data=env.physics.data.ptr)
         if steps:
             policy = adapt(load_policy(policy_spec), f"policy spec {policy_spec!r}")
-            policy.reset(ts.observation["instruction"], seed=protocol.policy_seed(task, trial, condition))
+            policy.reset(ts.observation["instruction"], seed=protocol.EpisodeSeeds(task, trial, condition).policy)
             chunk = []
             for _ in range(steps):
                 if not chunk:

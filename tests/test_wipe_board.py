@@ -53,7 +53,7 @@ def put_eraser(env, local_xy, height: float) -> None:
 
 
 def eraser_dof(env) -> int:
-    return env.task._object_dof["eraser"]
+    return env.task.object_addresses("eraser")[1]
 
 
 def slide(env, start, end, max_steps: int = 120) -> None:
@@ -202,7 +202,7 @@ def test_erased_marks_vanish_from_the_workspace_image():
     env = make("wipe_board", trial=0)
     try:
         before = env.reset().observation["workspace_rgb"].astype(float)
-        start = env.physics.data.ptr.qpos[env.task._object_qpos["eraser"]:][:7].copy()
+        start = env.physics.data.ptr.qpos[env.task.object_addresses("eraser")[0]:][:7].copy()
         _, present = marks_local(env)
         slide(env, (-0.095, 0.0), (0.095, 0.0))
         erased = present & ~marks_local(env)[1]

@@ -54,9 +54,8 @@ def get_state(physics) -> np.ndarray:
 
 
 def candidate_seeds(key: CandidateKey) -> dict[str, int]:
-    return {"layout_seed": protocol.layout_seed(key.task, key.index, demo=True),
-            "perturbation_seed": protocol.perturbation_seed(key.task, key.index, key.condition, demo=True),
-            "policy_seed": protocol.policy_seed(key.task, key.index, key.condition, demo=True)}
+    seeds = protocol.EpisodeSeeds(key.task, key.index, key.condition, "demo")
+    return {"layout_seed": seeds.layout, "perturbation_seed": seeds.perturbation, "policy_seed": seeds.policy}
 
 
 def record_candidate(env, policy, key: CandidateKey, *, image_size: int, render_mode: str,

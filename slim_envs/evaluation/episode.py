@@ -73,7 +73,7 @@ def run_episode(env, policy, key: EpisodeKey, *, replan: int | None = None, poli
     env.set_trial(key.trial)
     policy = adapt(policy)
     call = _TimedCaller(policy_timeout_s)
-    policy_seed = protocol.policy_seed(key.task, key.trial, key.condition, split=split)
+    seeds = protocol.EpisodeSeeds(key.task, key.trial, key.condition, split)
     actions: list[np.ndarray] = []
     policy_time = sim_time = 0.0
     error = None
@@ -85,7 +85,7 @@ def run_episode(env, policy, key: EpisodeKey, *, replan: int | None = None, poli
         frame_callback(ts.observation)
     try:
         t0 = time.perf_counter()
-        call(policy.reset, ts.observation["instruction"], seed=policy_seed)
+        call(policy.reset, ts.observation["instruction"], seed=seeds.policy)
         policy_time += time.perf_counter() - t0
         while not ts.last():
             t0 = time.perf_counter()
@@ -109,9 +109,7 @@ def run_episode(env, policy, key: EpisodeKey, *, replan: int | None = None, poli
     summary = env.episode_summary()
     record = {
         "task": key.task, "condition": key.condition, "trial": key.trial,
-        "seed": protocol.layout_seed(key.task, key.trial, split=split),
-        "perturbation_seed": protocol.perturbation_seed(key.task, key.trial, key.condition, split=split),
-        "policy_seed": policy_seed,
+        **seeds.record(),
         "score": 0.0 if error else summary["score"],
         "milestones": summary["milestones"],
         "steps": summary["steps"],

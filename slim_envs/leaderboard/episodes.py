@@ -41,10 +41,10 @@ def task_facts(tasks) -> tuple[dict, dict, list[str]]:
 
 def check_seeds(rec: dict, where: str, problems: list[str]) -> None:
     task, cond, trial = rec["task"], rec["condition"], rec["trial"]
-    expected = {"seed": ("layout_seed", protocol.layout_seed(task, trial)),
-                "perturbation_seed": ("perturbation_seed", protocol.perturbation_seed(task, trial, cond)),
-                "policy_seed": ("policy_seed", protocol.policy_seed(task, trial, cond))}
-    for field, (func, want) in expected.items():
+    expected = protocol.EpisodeSeeds(task, trial, cond).record()
+    functions = {"seed": "layout_seed", "perturbation_seed": "perturbation_seed", "policy_seed": "policy_seed"}
+    for field, want in expected.items():
+        func = functions[field]
         if rec[field] != want:
             problems.append(f"{where}: {field} is {rec[field]!r} but slim_envs.protocol.{func} gives {want}")
 

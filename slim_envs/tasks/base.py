@@ -26,6 +26,7 @@ from dm_env import specs
 from slim_envs.numerics import row_norms, transform_points
 from slim_envs import protocol
 from slim_envs.arena import TableArena
+from slim_envs.conditions import get_condition
 from slim_envs.robot.jaco import JacoRobot
 from slim_envs.spec import ACTION_DIM, CONTROL_DT
 
@@ -67,7 +68,6 @@ class TableTask(composer.Task):
                             f"{N_SUBSTEPS} physics substeps per control step")
 
     def __init__(self, *, trial: int = 0, condition=None, demo: bool = False, split: str = "test"):
-        from slim_envs.conditions import get_condition   # local: conditions import task helpers
         self.arena = TableArena()
         self.robot = JacoRobot()
         self.arena.attach(self.robot.entity)
@@ -77,12 +77,10 @@ class TableTask(composer.Task):
         self._frames: dict[int, object] = {}                  # id(entity) -> its attachment frame
         self.build_scene()
         self._trial = trial
-        self._demo = demo
-        self._split = protocol.check_name("split", split, protocol.SPLITS)
+        self._stream = protocol.seed_stream(demo, split)   # the seed stream: "test", "val" or "demo"
         self.condition = get_condition(condition or "nominal")
         # The scene must not depend on which trial the environment was built for: its own seed stream.
-        self.condition.apply_to_scene(self, np.random.default_rng(
-            protocol.stable_seed("scene", self.INFO.id, self.condition.name)))
+        self.condition.apply_to_scene(self, np.random.default_rng(self.seeds.scene))
         self.set_timesteps(control_timestep=CONTROL_DT, physics_timestep=PHYSICS_TIMESTEP)
         self._reset_episode_state()
 
@@ -194,14 +192,16 @@ class TableTask(composer.Task):
         """Select the trial replayed by every following reset (the model is unchanged)."""
         self._trial = int(trial)
 
+    @property
+    def seeds(self) -> protocol.EpisodeSeeds:
+        """The seeds of the selected trial (the episode record reports the same ones)."""
+        return protocol.EpisodeSeeds(self.INFO.id, self._trial, self.condition_name, self._stream)
+
     def layout_rng(self) -> np.random.Generator:
-        return np.random.default_rng(protocol.layout_seed(self.INFO.id, self._trial, demo=self._demo,
-                                                          split=self._split))
+        return np.random.default_rng(self.seeds.layout)
 
     def perturbation_rng(self) -> np.random.Generator:
-        return np.random.default_rng(
-            protocol.perturbation_seed(self.INFO.id, self._trial, self.condition_name, demo=self._demo,
-                                       split=self._split))
+        return np.random.default_rng(self.seeds.perturbation)
 
     @property
     def condition_name(self) -> str:
@@ -297,6 +297,18 @@ class TableTask(composer.Task):
         adr = self._object_qpos[name]
         q = physics.data.ptr.qpos[adr:adr + 7]
         return q[0:3].copy(), q[3:7].copy()
+
+    def object_addresses(self, name: str) -> tuple[int, int]:
+        """(qpos address, dof address) of a free task object's joint: 7 qpos (xyz, wxyz), 6 dofs."""
+        return self._object_qpos[name], self._object_dof[name]
+
+    def set_object_pose(self, physics, name: str, pos, quat) -> None:
+        """Put a free task object at ``pos`` with orientation ``quat`` (w, x, y, z), at rest."""
+        adr, dof = self.object_addresses(name)
+        data = physics.data.ptr
+        data.qpos[adr:adr + 3] = pos
+        data.qpos[adr + 3:adr + 7] = quat
+        data.qvel[dof:dof + 6] = 0.0
 
     def privileged(self, physics) -> dict:
         out: dict = {"task": self.INFO.id}

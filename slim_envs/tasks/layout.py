@@ -43,9 +43,4 @@ def place_on_table(physics, task, name: str, xy, yaw: float = 0.0, z: float = 0.
                    base_quat=(1.0, 0.0, 0.0, 0.0)) -> None:
     """Set a free object's pose: origin at (x, y, z) (z = 0 is resting on the table for props whose
     origin is their bottom), orientation = yaw about world z applied after ``base_quat``."""
-    adr = task._object_qpos[name]
-    qpos = physics.data.ptr.qpos
-    qpos[adr:adr + 3] = (xy[0], xy[1], z)
-    qpos[adr + 3:adr + 7] = quat_mul(yaw_quat(yaw), np.asarray(base_quat, float))
-    dof = task._object_dof[name]
-    physics.data.ptr.qvel[dof:dof + 6] = 0.0
+    task.set_object_pose(physics, name, (xy[0], xy[1], z), quat_mul(yaw_quat(yaw), np.asarray(base_quat, float)))
