@@ -12,6 +12,7 @@ import mujoco
 import numpy as np
 
 from slim_envs.conditions.base import Condition
+from slim_envs.registry import register_condition
 from slim_envs.props import HELDOUT_TEXTURES, add_texture
 
 _RGB_ROLE = int(mujoco.mjtTextureRole.mjTEXROLE_RGB)
@@ -40,4 +41,5 @@ class BackgroundCondition(Condition):
             model.mat_texrepeat[mat] = base * rng.uniform(*self.repeat_range)
 
 
-BACKGROUND = BackgroundCondition("background", "table, floor and wall textures from a held-out set")
+BACKGROUND = register_condition(BackgroundCondition(
+    "background", "table, floor and wall textures from a held-out set"))

@@ -14,6 +14,7 @@ import numpy as np
 
 from slim_envs.numerics import norm, row_dots, row_norms
 from slim_envs.conditions.base import Condition
+from slim_envs.registry import register_condition
 from slim_envs.props import DISTRACTORS, make_prop
 from slim_envs.tasks.layout import quat_mul, yaw_quat
 
@@ -112,4 +113,5 @@ def distance_to_polygon(point: np.ndarray, hull: np.ndarray) -> float:
     return float(np.min(row_norms(rel - t[:, None] * edges)))
 
 
-DISTRACTOR = DistractorCondition("distractor", "2-5 task-irrelevant objects placed clear of the task objects")
+DISTRACTOR = register_condition(DistractorCondition(
+    "distractor", "2-5 task-irrelevant objects placed clear of the task objects"))

@@ -15,6 +15,7 @@ import numpy as np
 
 from slim_envs.numerics import norm
 from slim_envs.conditions.base import Condition
+from slim_envs.registry import register_condition
 
 N_EXTRA_LIGHTS = 3
 
@@ -64,4 +65,5 @@ class LightingCondition(Condition):
         model.vis.headlight.ambient[:] = 0.5 * headlight * tint
 
 
-LIGHTING = LightingCondition("lighting", "coloured lights and light patterns: colour, direction, intensity")
+LIGHTING = register_condition(LightingCondition(
+    "lighting", "coloured lights and light patterns: colour, direction, intensity"))

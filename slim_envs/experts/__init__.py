@@ -1,26 +1,17 @@
-"""Scripted experts, one file per task, behind one policy that dispatches on the task."""
+"""Scripted experts, one file per task (``slim_envs/experts/<task>.py``, registered there with
+``@register_expert(task)``), behind one policy that dispatches on the task."""
 from __future__ import annotations
-
-import importlib
 
 import numpy as np
 
 from slim_envs.policies.base import Policy
-
-_EXPERTS = {
-    "carrot_in_bowl": "slim_envs.experts.carrot_in_bowl:CarrotInBowlExpert",
-    "plate_stack": "slim_envs.experts.plate_stack:PlateStackExpert",
-    "toast_to_plate": "slim_envs.experts.toast_to_plate:ToastToPlateExpert",
-    "block_stack": "slim_envs.experts.block_stack:BlockStackExpert",
-    "wipe_board": "slim_envs.experts.wipe_board:WipeBoardExpert",
-}
+from slim_envs.registry import EXPERTS
 
 
 def expert_class(task: str):
-    if task not in _EXPERTS:
-        raise ValueError(f"no scripted expert for task {task!r}; experts exist for: {', '.join(_EXPERTS)}")
-    module, cls = _EXPERTS[task].split(":")
-    return getattr(importlib.import_module(module), cls)
+    if not EXPERTS.exists(task):
+        raise ValueError(f"no scripted expert for task {task!r}; experts exist for: {', '.join(EXPERTS.available())}")
+    return EXPERTS.get(task)
 
 
 class ExpertPolicy(Policy):

@@ -19,6 +19,7 @@ from slim_envs.numerics import norm
 from slim_envs.experts.base import (
     CLOSE, OPEN, Phase, ScriptedExpert, at_height, down_quat_with_yaw, quat_axis, wrap_half_turn,
 )
+from slim_envs.registry import register_expert
 
 COLORS = ("red", "green", "blue")   # the index space of privileged["stack_order"]
 APPROACH_Z = 0.12        # tool centre height above a block's centre when arriving over it
@@ -78,6 +79,7 @@ def _rotate_vec(quat: np.ndarray, vec: np.ndarray) -> np.ndarray:
     return out
 
 
+@register_expert("block_stack")
 class BlockStackExpert(ScriptedExpert):
     task_id = "block_stack"
 

@@ -15,6 +15,7 @@ import numpy as np
 from slim_envs.experts.base import (
     CLOSE, OPEN, Phase, ScriptedExpert, at_height, down_quat_with_yaw, quat_axis, wrap_half_turn,
 )
+from slim_envs.registry import register_expert
 
 APPROACH_Z = 0.12
 CARRY_Z = 0.16
@@ -38,6 +39,7 @@ GRASP_JITTER = 0.004      # m, seeded noise on the grasp point (x, y)
 DROP_JITTER = 0.01        # m, seeded noise on where the carrot's centre is released over the bowl
 
 
+@register_expert("carrot_in_bowl")
 class CarrotInBowlExpert(ScriptedExpert):
     task_id = "carrot_in_bowl"
 

@@ -26,6 +26,7 @@ from slim_envs.numerics import norm
 from slim_envs.experts.base import (
     CLOSE, OPEN, Phase, ScriptedExpert, at_height, down_quat_with_yaw, quat_axis, wrap_half_turn,
 )
+from slim_envs.registry import register_expert
 
 PLATES = ("plate_a", "plate_b", "plate_c")
 APPROACH_Z = 0.10         # tool centre height over a plate before descending
@@ -85,6 +86,7 @@ def tallest_stack(obs: dict) -> list[str]:
     return best
 
 
+@register_expert("plate_stack")
 class PlateStackExpert(ScriptedExpert):
     task_id = "plate_stack"
 

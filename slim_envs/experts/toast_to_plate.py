@@ -17,6 +17,7 @@ from slim_envs.experts.base import (
     CLOSE, OPEN, Phase, ScriptedExpert, down_quat_with_yaw, quat_axis, raised, wrap_half_turn,
 )
 from slim_envs.robot.controller import rotation_error
+from slim_envs.registry import register_expert
 
 GRASP_DEPTH = 0.022       # tool centre this far below the toast's top (the fingertips pinch at the site)
 APPROACH_DZ = 0.06        # start the descent this far above the grasp point
@@ -54,6 +55,7 @@ def _quat_from_axes(x: np.ndarray, z: np.ndarray) -> np.ndarray:
     return quat
 
 
+@register_expert("toast_to_plate")
 class ToastToPlateExpert(ScriptedExpert):
     task_id = "toast_to_plate"
 

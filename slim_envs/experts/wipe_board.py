@@ -18,6 +18,7 @@ from slim_envs.numerics import dot, norm, row_dots, row_norms
 from slim_envs.experts.base import (
     CLOSE, OPEN, Phase, ScriptedExpert, at_height, down_quat_with_yaw, quat_axis, raised, wrap_half_turn,
 )
+from slim_envs.registry import register_expert
 
 APPROACH_Z = 0.12
 APPROACH_JITTER = 0.015   # m, seeded noise on the approach height
@@ -51,6 +52,7 @@ SWEEP_MAX_STEPS = 500
 CHASE_MAX_STEPS = 150
 
 
+@register_expert("wipe_board")
 class WipeBoardExpert(ScriptedExpert):
     task_id = "wipe_board"
 

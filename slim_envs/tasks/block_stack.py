@@ -44,6 +44,7 @@ from slim_envs.numerics import norm
 from slim_envs.props import make_prop, prop_spec
 from slim_envs.tasks.base import Milestone, TableTask, TaskInfo
 from slim_envs.tasks.layout import place_on_table, sample_separated
+from slim_envs.registry import register_task
 
 COLORS = ("red", "green", "blue")
 STACK_ORDER = ("blue", "red", "green")   # bottom to top
@@ -73,6 +74,7 @@ REST_STEPS = 5           # 0.25 s at rest, so a block bouncing through the pose 
 BLOCK_SOLREF = (0.01, 1.0)
 
 
+@register_task("block_stack")
 class BlockStack(TableTask):
     __doc__ = __doc__
     INFO = TaskInfo(

@@ -22,6 +22,7 @@ from slim_envs.numerics import norm
 from slim_envs.props import make_prop, prop_spec
 from slim_envs.tasks.base import Milestone, TableTask, TaskInfo
 from slim_envs.tasks.layout import place_on_table, sample_separated
+from slim_envs.registry import register_task
 
 REGION_LOW, REGION_HIGH = (-0.18, 0.33), (0.18, 0.53)
 MIN_SEPARATION = 0.20
@@ -37,6 +38,7 @@ CARROT_SOLIMP = (0.99, 0.999, 0.001, 0.5, 2.0)
 CARROT_SOLMIX = 10.0
 
 
+@register_task("carrot_in_bowl")
 class CarrotInBowl(TableTask):
     __doc__ = __doc__
     INFO = TaskInfo(

@@ -33,6 +33,7 @@ from slim_envs.numerics import norm
 from slim_envs.props import make_prop, prop_spec
 from slim_envs.tasks.base import Milestone, TableTask, TaskInfo
 from slim_envs.tasks.layout import place_on_table, sample_separated
+from slim_envs.registry import register_task
 
 PLATES = ("plate_a", "plate_b", "plate_c")
 PLATE_COLORS = ("white", "blue", "sage")
@@ -65,6 +66,7 @@ def up_axis(quat: np.ndarray) -> np.ndarray:
     return np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
 
 
+@register_task("plate_stack")
 class PlateStack(TableTask):
     __doc__ = __doc__
     INFO = TaskInfo(

@@ -35,6 +35,7 @@ from slim_envs.numerics import norm, transform_points
 from slim_envs.props import make_prop, prop_spec
 from slim_envs.tasks.base import Milestone, TableTask, TaskInfo
 from slim_envs.tasks.layout import PlacementError, place_on_table, sample_separated
+from slim_envs.registry import register_task
 
 TOASTER_LOW, TOASTER_HIGH = (-0.15, 0.40), (0.15, 0.52)
 PLATE_LOW, PLATE_HIGH = (-0.20, 0.30), (0.20, 0.52)
@@ -61,6 +62,7 @@ TOAST_SOLIMP = (0.95, 0.99, 0.001)
 TOAST_SOLMIX = 1000.0
 
 
+@register_task("toast_to_plate")
 class ToastToPlate(TableTask):
     __doc__ = __doc__
     INFO = TaskInfo(

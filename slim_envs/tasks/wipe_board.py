@@ -39,6 +39,7 @@ from slim_envs.numerics import inverse_transform_points, rotate2, row_norms
 from slim_envs.props import make_prop, prop_spec
 from slim_envs.tasks.base import Milestone, TableTask, TaskInfo
 from slim_envs.tasks.layout import place_on_table, yaw_quat
+from slim_envs.registry import register_task
 
 # Board placement (world frame, m / rad).
 BOARD_CENTER_LOW, BOARD_CENTER_HIGH = (-0.04, 0.44), (0.04, 0.48)
@@ -81,6 +82,7 @@ FELT_HAND_SOLIMP = (0.95, 0.99, 0.001, 0.5, 2.0)
 FELT_HAND_FRICTION = (1.5, 1.5, 0.03, 0.0001, 0.0001)    # pair friction has 5 entries (condim 4 uses 3)
 
 
+@register_task("wipe_board")
 class WipeBoard(TableTask):
     __doc__ = __doc__
     INFO = TaskInfo(
