@@ -6,19 +6,7 @@ import sys
 
 import slim_envs  # noqa: F401  (sets the MUJOCO_GL default before anything imports mujoco)
 from slim_envs import protocol
-from slim_envs.cli_args import image_size, int_at_least, timeout_seconds
-
-
-def _names(kind: str, text: str, valid: tuple[str, ...]) -> tuple[str, ...]:
-    """'all' or a comma-separated list, each checked against ``valid``."""
-    if text == "all":
-        return valid
-    names = tuple(n.strip() for n in text.split(",") if n.strip())
-    if not names:
-        raise ValueError(f"no {kind} given; valid: all, {', '.join(valid)}")
-    for n in names:
-        protocol.check_name(kind, n, valid)
-    return names
+from slim_envs.cli_args import image_size, int_at_least, name_list, timeout_seconds
 
 
 def cmd_list(args) -> int:
@@ -49,8 +37,8 @@ def cmd_render(args) -> int:
     from slim_envs import pictures
     from slim_envs.conditions import available_conditions
     from slim_envs.tasks import available_tasks
-    tasks = _names("task", args.task, available_tasks())
-    conditions = _names("condition", args.condition, available_conditions())
+    tasks = name_list("task", args.task, available_tasks())
+    conditions = name_list("condition", args.condition, available_conditions())
     if len(tasks) == 1 and len(conditions) == 1:
         img = pictures.render_scene(tasks[0], conditions[0], args.trial, args.mode, args.size)
     else:
@@ -64,8 +52,8 @@ def cmd_eval(args) -> int:
     from slim_envs.evaluation.results import markdown_table
     from slim_envs.evaluation.runner import EvalConfig, run_eval
     from slim_envs.tasks import available_tasks
-    cfg = EvalConfig(policy=args.policy, tasks=_names("task", args.tasks, available_tasks()),
-                     conditions=_names("condition", args.conditions, available_conditions()),
+    cfg = EvalConfig(policy=args.policy, tasks=name_list("task", args.tasks, available_tasks()),
+                     conditions=name_list("condition", args.conditions, available_conditions()),
                      trials=args.trials, out=args.out, workers=args.workers, replan=args.replan,
                      policy_timeout_s=args.policy_timeout or None, record_actions=args.record_actions,
                      render_mode=args.render_mode, backend=args.backend, ray_address=args.ray_address,

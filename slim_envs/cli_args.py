@@ -8,9 +8,22 @@ from __future__ import annotations
 import argparse
 import math
 
+from slim_envs import protocol
 from slim_envs.spec import MAX_IMAGE_SIZE, MIN_IMAGE_SIZE
 
 MAX_PORT = 65535
+
+
+def name_list(kind: str, text: str, valid: tuple[str, ...]) -> tuple[str, ...]:
+    """'all' or a comma-separated list of ``kind`` names (tasks, conditions), each checked against ``valid``."""
+    if text == "all":
+        return valid
+    names = tuple(n.strip() for n in text.split(",") if n.strip())
+    if not names:
+        raise ValueError(f"no {kind} given; valid: all, {', '.join(valid)}")
+    for n in names:
+        protocol.check_name(kind, n, valid)
+    return names
 
 
 def _number(text: str, kind=float):

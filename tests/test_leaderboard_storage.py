@@ -11,7 +11,8 @@ import sqlalchemy as sa
 
 import test_leaderboard_support as sup
 from slim_envs.leaderboard import migrations
-from slim_envs.leaderboard.db import database, make_engine, open_db
+from slim_envs.leaderboard.connect import database, open_db
+from slim_envs.leaderboard.db import make_engine
 from slim_envs.leaderboard.schema import metadata
 from slim_envs.leaderboard.storage import DuplicateSubmission, episode_records, insert_submission, list_entries
 from slim_envs.leaderboard.validate import load_results, validate_results

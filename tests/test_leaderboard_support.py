@@ -29,7 +29,7 @@ _RUN: dict = {}
 
 def entries(url: str) -> list:
     """The board's entries in the database at ``url``."""
-    from slim_envs.leaderboard.db import database
+    from slim_envs.leaderboard.connect import database
     from slim_envs.leaderboard.storage import list_entries
     with database(url) as engine:
         return list_entries(engine)

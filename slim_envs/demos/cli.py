@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 
+from slim_envs.cli_args import name_list
 from slim_envs.demos.layout import CODECS, DEFAULT_CODEC
 from slim_envs.spec import IMAGE_SIZE
 
@@ -20,15 +21,14 @@ def _positive(text: str) -> int:
 
 
 def cmd_generate(args) -> int:
-    from slim_envs.cli import _names
     from slim_envs.conditions import available_conditions
     from slim_envs.demos.generate import DemoConfig, generate, report_table
     from slim_envs.demos.info import collect, write_stats
     from slim_envs.tasks import available_tasks
     if not args.out:
         raise ValueError("--out is required to generate demos (slim-envs demos --tasks all --per-task N --out DIR)")
-    cfg = DemoConfig(tasks=_names("task", args.tasks, available_tasks()),
-                     conditions=_names("condition", args.conditions, available_conditions()),
+    cfg = DemoConfig(tasks=name_list("task", args.tasks, available_tasks()),
+                     conditions=name_list("condition", args.conditions, available_conditions()),
                      per_task=args.per_task, out=args.out, workers=args.workers, backend=args.backend,
                      ray_address=args.ray_address, image_size=args.image_size, render_mode=args.render_mode,
                      image_codec=args.image_codec, max_candidates=args.max_candidates)

@@ -22,11 +22,8 @@ import cv2
 import h5py
 import numpy as np
 
-from slim_envs.demos.layout import CODECS
+from slim_envs.demos.layout import CODECS, GZIP, JPEG_QUALITY, JPEG_SAMPLING_444
 
-JPEG_QUALITY = 90
-JPEG_SAMPLING_444 = 0x111111   # cv2.IMWRITE_JPEG_SAMPLING_FACTOR_444
-GZIP = {"compression": "gzip", "compression_opts": 4}
 _BYTES = h5py.vlen_dtype(np.dtype(np.uint8))
 
 

@@ -23,11 +23,18 @@ import json
 
 import numpy as np
 
+from slim_envs import protocol
+from slim_envs.demos.provenance import environment_facts
+from slim_envs.spec import CONTROL_HZ, PROPRIO_LAYOUT
+
 FORMAT_VERSION = 1
 SUFFIX = ".hdf5"
 VIEWS = ("workspace_rgb", "wrist_rgb")
 CODECS = ("jpeg", "gzip")   # how views are stored: slim_envs.demos.frames
 DEFAULT_CODEC = "jpeg"
+JPEG_QUALITY = 90              # the jpeg codec's settings (why q90: slim_envs.demos.frames)
+JPEG_SAMPLING_444 = 0x111111   # cv2.IMWRITE_JPEG_SAMPLING_FACTOR_444: colours are not subsampled
+GZIP = {"compression": "gzip", "compression_opts": 4}   # the gzip codec's settings
 
 # MuJoCo state stored per step. INTEGRATION is MuJoCo's "everything mj_step reads": the full physics state
 # (time, qpos, qvel, act, plugin state), the user inputs (ctrl, applied forces, mocap, equality activations,
@@ -121,10 +128,6 @@ def env_args(task: str, condition: str, image_size: int, render_mode: str, state
              image_codec: str = "jpeg", **extra) -> str:
     """The ``data`` group's env_args JSON: how to rebuild the environment the demos came from. ``extra``
     (e.g. ``physics_condition`` and ``rerendered_from`` of a rerendered file) is merged in."""
-    from slim_envs import protocol
-    from slim_envs.demos import frames
-    from slim_envs.demos.provenance import environment_facts
-    from slim_envs.spec import CONTROL_HZ, PROPRIO_LAYOUT
     facts = environment_facts()
     return json.dumps({
         "env_name": task,
@@ -142,10 +145,10 @@ def env_args(task: str, condition: str, image_size: int, render_mode: str, state
         "obs_before_action": True,
         "final_obs_stored": False,
         "image_storage": ({"codec": "jpeg", "layout": "(T,) vlen uint8, each a JPEG file of an (S, S, 3) RGB frame, "
-                           "row 0 top", "quality": frames.JPEG_QUALITY, "chroma": "4:4:4"}
+                           "row 0 top", "quality": JPEG_QUALITY, "chroma": "4:4:4"}
                           if image_codec == "jpeg" else
                           {"codec": "gzip", "layout": "(T, S, S, 3) uint8, row 0 top", "chunks": "(1, S, S, 3)",
-                           **frames.GZIP}),
+                           **GZIP}),
         "seed_rule": SEED_RULE,
         **facts,
         **extra,

@@ -26,7 +26,7 @@ def _database_errors(fn):
 
 
 def _database(args):
-    from slim_envs.leaderboard.db import database
+    from slim_envs.leaderboard.connect import database
     return database(args.db)
 
 

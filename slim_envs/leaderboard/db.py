@@ -4,11 +4,11 @@ SQLite (the default): WAL journal (readers never block the writer), a busy timeo
 the lock instead of failing) and BEGIN IMMEDIATE for every transaction, so the write lock is taken at
 the start rather than upgraded halfway (the upgrade is what deadlocks two writers into "database is
 locked"). A write that still meets a lock is retried with backoff. PostgreSQL needs none of this; its
-unique constraint on the content hash settles two racing identical submissions.
+unique constraint on the content hash settles two racing identical submissions. Opening the board
+(migrations, reference entries) is ``slim_envs.leaderboard.connect``.
 """
 from __future__ import annotations
 
-import contextlib
 import os
 import random
 import time
@@ -58,32 +58,6 @@ def make_engine(url: str | None = None) -> sa.Engine:
         _setup_sqlite(engine)
         return engine
     return sa.create_engine(url, pool_pre_ping=True)
-
-
-def open_db(url: str | None = None) -> sa.Engine:
-    """An engine on an up-to-date database (created or migrated on first use)."""
-    from slim_envs.leaderboard.migrations import upgrade
-    engine = make_engine(url)
-    try:
-        with_retry(lambda: upgrade(engine))
-        if url is None and not os.environ.get("SLIM_LEADERBOARD_DB"):
-            # The default board of a fresh clone starts from the committed reference entries.
-            from slim_envs.leaderboard.references import seed_references
-            seed_references(engine)
-    except BaseException:
-        engine.dispose()
-        raise
-    return engine
-
-
-@contextlib.contextmanager
-def database(url: str | None = None):
-    """``open_db`` for the length of a ``with`` block; its connections are closed at the end."""
-    engine = open_db(url)
-    try:
-        yield engine
-    finally:
-        engine.dispose()
 
 
 def _is_lock_error(exc: OperationalError) -> bool:

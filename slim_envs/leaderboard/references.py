@@ -11,6 +11,11 @@ from pathlib import Path
 
 import sqlalchemy as sa
 
+from slim_envs import protocol
+from slim_envs.leaderboard.schema import submissions
+from slim_envs.leaderboard.storage import DuplicateSubmission, insert_submission
+from slim_envs.leaderboard.validate import load_results, validate_results
+
 SUBMISSIONS_DIR = Path(__file__).resolve().parents[2] / "leaderboard" / "submissions"
 
 
@@ -21,10 +26,6 @@ def reference_dirs() -> list[Path]:
 def seed_references(engine: sa.Engine) -> int:
     """Insert every committed reference entry into a board that holds no entry of the current protocol
     version; returns how many were stored."""
-    from slim_envs import protocol
-    from slim_envs.leaderboard.schema import submissions
-    from slim_envs.leaderboard.storage import DuplicateSubmission, insert_submission
-    from slim_envs.leaderboard.validate import load_results, validate_results
     with engine.connect() as conn:
         if conn.execute(sa.select(sa.func.count()).select_from(submissions).where(
                 submissions.c.protocol_version == protocol.PROTOCOL_VERSION)).scalar():

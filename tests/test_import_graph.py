@@ -1,0 +1,110 @@
+"""slim_envs has no import cycles, function-local imports included (they do not hide a cycle, they only
+delay it): every module is parsed with ``ast`` and each ``import`` / ``from ... import`` of a slim_envs
+module becomes an edge."""
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+PACKAGE = Path(__file__).resolve().parents[1] / "slim_envs"
+
+
+def module_names(root: Path) -> dict[str, Path]:
+    """Dotted module name -> file, for every .py under the package directory ``root``."""
+    out = {}
+    for path in sorted(root.rglob("*.py")):
+        parts = list(path.relative_to(root.parent).with_suffix("").parts)
+        if parts[-1] == "__init__":
+            parts = parts[:-1]
+        out[".".join(parts)] = path
+    return out
+
+
+def _resolve(name: str, modules) -> str | None:
+    """The module ``name`` refers to: itself, or the longest prefix that is a module
+    (``slim_envs.protocol.check_name`` -> ``slim_envs.protocol``)."""
+    while name and name not in modules:
+        name = name.rpartition(".")[0]
+    return name or None
+
+
+def import_graph(root: Path) -> dict[str, dict[str, int]]:
+    """module -> {imported module of the package: line of the first such import}, from every import
+    statement anywhere in the file (module level, function bodies, conditionals)."""
+    modules = module_names(root)
+    graph: dict[str, dict[str, int]] = {}
+    for name, path in modules.items():
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        edges: dict[str, int] = {}
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.Import):
+                targets = [alias.name for alias in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                base = node.module or ""
+                if node.level:   # relative: from . import x / from ..a import b
+                    anchor = package.split(".")[:len(package.split(".")) - (node.level - 1)]
+                    base = ".".join(anchor + ([base] if base else []))
+                # ``from pkg import sub`` depends on the module pkg.sub when there is one, else on pkg
+                # (a parent package is imported before any of its modules in every case: not an edge)
+                targets = [f"{base}.{alias.name}" if f"{base}.{alias.name}" in modules else base
+                           for alias in node.names]
+            else:
+                continue
+            for target in targets:
+                resolved = _resolve(target, modules)
+                if resolved and resolved != name:
+                    edges.setdefault(resolved, node.lineno)
+        graph[name] = edges
+    return graph
+
+
+def find_cycle(graph: dict[str, dict[str, int]]) -> list[str] | None:
+    """One cycle as [a, b, ..., a], or None (depth-first search, colours white/grey/black)."""
+    state: dict[str, int] = {}   # 1: on the current path, 2: done
+    for start in sorted(graph):
+        if state.get(start):
+            continue
+        path, stack = [start], [iter(sorted(graph[start]))]
+        state[start] = 1
+        while stack:
+            nxt = next(stack[-1], None)
+            if nxt is None:
+                state[path.pop()] = 2
+                stack.pop()
+            elif state.get(nxt) == 1:
+                return path[path.index(nxt):] + [nxt]
+            elif not state.get(nxt):
+                state[nxt] = 1
+                path.append(nxt)
+                stack.append(iter(sorted(graph.get(nxt, {}))))
+    return None
+
+
+def describe(graph, cycle: list[str]) -> str:
+    return "\n".join(f"  {a} (line {graph[a][b]}) -> {b}" for a, b in zip(cycle, cycle[1:]))
+
+
+def test_slim_envs_has_no_import_cycle():
+    graph = import_graph(PACKAGE)
+    assert len(graph) > 100 and "slim_envs.tasks.base" in graph["slim_envs.tasks.carrot_in_bowl"]
+    cycle = find_cycle(graph)
+    assert cycle is None, "import cycle in slim_envs:\n" + describe(graph, cycle)
+
+
+def test_a_cycle_is_found_in_a_synthetic_graph():
+    assert find_cycle({"a": {"b": 1}, "b": {"c": 1}, "c": {}}) is None
+    assert find_cycle({"a": {"b": 1}, "b": {"c": 1}, "c": {"b": 3}}) == ["b", "c", "b"]
+
+
+def test_a_cycle_through_a_function_local_relative_import_is_found(tmp_path):
+    pkg = tmp_path / "pkg"
+    (pkg / "sub").mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "sub" / "__init__.py").write_text("")
+    (pkg / "a.py").write_text("from pkg.sub import b\n")
+    (pkg / "sub" / "b.py").write_text("def f():\n    from .. import a\n    return a\n")
+    graph = import_graph(pkg)
+    assert graph["pkg.sub.b"] == {"pkg.a": 2}
+    cycle = find_cycle(graph)
+    assert cycle == ["pkg.a", "pkg.sub.b", "pkg.a"], cycle
+    assert "pkg.sub.b (line 2) -> pkg.a" in describe(graph, cycle)
