@@ -19,7 +19,7 @@ from slim_envs.protocol import CONDITIONS, PROTOCOL_VERSION, TASKS  # noqa: E402
 
 def make(task: str, condition: str = "nominal", trial: int = 0, **opts):
     """A dm_env environment for (task, condition); ``trial`` picks the layout. See ``slim_envs.env.make``."""
-    from slim_envs.env import make as _make
+    from slim_envs.env import make as _make   # local: `import slim_envs` stays cheap (no MuJoCo)
     return _make(task, condition, trial, **opts)
 
 
@@ -28,7 +28,7 @@ def make_gym(task: str, condition: str = "nominal", **opts):
     ``slim_envs.spec.CAMERAS``), ``image_size``, ``split``, ``render_mode``, ``scene_render_mode``; the
     defaults are the protocol's views. LeRobot's conventions (``info["is_success"]``, ``task_description``,
     ``max_episode_steps``) and vector envs: see ``slim_envs.gym_env``."""
-    import gymnasium
+    import gymnasium   # local: optional for dm_env users, and slow to import
 
     from slim_envs.gym_env import env_id, register_all
     from slim_envs.protocol import check_name

@@ -17,7 +17,7 @@ from slim_envs.arena import WORKSPACE_CAMERA
 
 
 def _env_rate(task: str, steps: int, render: bool) -> float:
-    from slim_envs.env import make
+    from slim_envs.env import make   # local: MuJoCo only when a bench runs
     env = make(task, render=render)
     env.reset()
     rng = np.random.default_rng(0)
@@ -33,7 +33,7 @@ def _env_rate(task: str, steps: int, render: bool) -> float:
 
 
 def _raw_rate(task: str, steps: int, render: bool) -> float:
-    from slim_envs.env import make
+    from slim_envs.env import make   # local: MuJoCo only when a bench runs
     env = make(task, render=False)
     env.reset()
     model = env.physics.model.ptr

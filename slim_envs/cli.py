@@ -1,4 +1,7 @@
-"""`slim-envs`: the benchmark's command line. Run `slim-envs COMMAND --help` for each command."""
+"""`slim-envs`: the benchmark's command line. Run `slim-envs COMMAND --help` for each command.
+
+Each command imports its work (MuJoCo, the runner, ray, matplotlib, ...) inside itself: building the
+parser stays cheap."""
 from __future__ import annotations
 
 import argparse
@@ -7,11 +10,14 @@ import sys
 import slim_envs  # noqa: F401  (sets the MUJOCO_GL default before anything imports mujoco)
 from slim_envs import protocol
 from slim_envs.cli_args import image_size, int_at_least, name_list, timeout_seconds
+from slim_envs.conditions import available_conditions
+from slim_envs.console import quiet_broken_pipe
+from slim_envs.demos.cli import add_demos_parser
+from slim_envs.leaderboard.cli import add_leaderboard_parser
+from slim_envs.tasks import available_tasks, get_task_class
 
 
 def cmd_list(args) -> int:
-    from slim_envs.conditions import available_conditions
-    from slim_envs.tasks import available_tasks, get_task_class
     print(f"protocol v{protocol.PROTOCOL_VERSION}: {protocol.TRIALS_PER_CELL} trials per task x condition")
     print("tasks:")
     for t in protocol.TASKS:
@@ -29,14 +35,12 @@ def cmd_list(args) -> int:
 
 
 def _prefixes() -> list[str]:
-    from slim_envs.policies.spec import registered_prefixes
+    from slim_envs.policies.spec import registered_prefixes   # local: start-up cost
     return sorted(registered_prefixes())
 
 
 def cmd_render(args) -> int:
-    from slim_envs import pictures
-    from slim_envs.conditions import available_conditions
-    from slim_envs.tasks import available_tasks
+    from slim_envs import pictures   # local: start-up cost
     tasks = name_list("task", args.task, available_tasks())
     conditions = name_list("condition", args.condition, available_conditions())
     if len(tasks) == 1 and len(conditions) == 1:
@@ -48,10 +52,8 @@ def cmd_render(args) -> int:
 
 
 def cmd_eval(args) -> int:
-    from slim_envs.conditions import available_conditions
     from slim_envs.evaluation.results import markdown_table
-    from slim_envs.evaluation.runner import EvalConfig, run_eval
-    from slim_envs.tasks import available_tasks
+    from slim_envs.evaluation.runner import EvalConfig, run_eval   # local: start-up cost
     cfg = EvalConfig(policy=args.policy, tasks=name_list("task", args.tasks, available_tasks()),
                      conditions=name_list("condition", args.conditions, available_conditions()),
                      trials=args.trials, out=args.out, workers=args.workers, replan=args.replan,
@@ -74,18 +76,17 @@ def cmd_eval(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from slim_envs import bench
+    from slim_envs import bench   # local: start-up cost
     return bench.main(args.task, args.steps, args.repeats)
 
 
 def cmd_doctor(args) -> int:
-    from slim_envs import doctor
+    from slim_envs import doctor   # local: start-up cost
     return doctor.main()
 
 
 def cmd_export_usd(args) -> int:
-    from slim_envs.tasks import available_tasks
-    from slim_envs.usd_export import export_usd
+    from slim_envs.usd_export import export_usd   # local: start-up cost
     protocol.check_name("task", args.task, available_tasks())
     path = export_usd(args.task, args.out, condition=args.condition, trial=args.trial, steps=args.steps,
                       policy_spec=args.policy)
@@ -94,7 +95,7 @@ def cmd_export_usd(args) -> int:
 
 
 def cmd_assets(args) -> int:
-    from slim_envs.assets_gen.__main__ import main as assets_main
+    from slim_envs.assets_gen.__main__ import main as assets_main   # local: start-up cost
     return assets_main(["--check"] if args.check else [])
 
 
@@ -175,20 +176,17 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_assets)
 
     try:
-        from slim_envs.policies.server import add_serve_policy_parser
+        from slim_envs.policies.server import add_serve_policy_parser   # local: websockets is optional
         add_serve_policy_parser(sub)
     except ImportError:   # websockets missing: the rest of the CLI still works
         pass
-    from slim_envs.leaderboard.cli import add_leaderboard_parser
     add_leaderboard_parser(sub)
-    from slim_envs.demos.cli import add_demos_parser
     add_demos_parser(sub)
     return p
 
 
 def main(argv=None) -> int:
     """The ``slim-envs`` console script (output piped into ``head`` ends it quietly)."""
-    from slim_envs.console import quiet_broken_pipe
     return quiet_broken_pipe(_main, argv)
 
 

@@ -6,6 +6,8 @@
 """
 from __future__ import annotations
 
+import numbers
+
 import numpy as np
 import dm_env
 from dm_control import composer
@@ -14,6 +16,7 @@ from dm_env import specs
 from slim_envs.arena import WORKSPACE_CAMERA
 from slim_envs.rendering import SceneRenderer
 from slim_envs import protocol
+from slim_envs.tasks import get_task_class
 from slim_envs.spec import (ACTION_DIM, CAMERAS, IMAGE_SIZE, MAX_IMAGE_SIZE, MIN_IMAGE_SIZE, PROPRIO_DIM,
                             REAL_DTYPE_KINDS, view_key)
 
@@ -39,7 +42,6 @@ def validate_action(action) -> np.ndarray:
 
 def check_image_size(size) -> int:
     """``size`` (pixels, the side of the square views) as an int, or a ValueError in one sentence."""
-    import numbers
     if isinstance(size, bool) or not isinstance(size, numbers.Integral):
         raise ValueError(f"image_size must be an integer number of pixels, got {size!r} ({type(size).__name__})")
     if not MIN_IMAGE_SIZE <= size <= MAX_IMAGE_SIZE:
@@ -205,7 +207,6 @@ def make(task: str, condition: str = "nominal", trial: int = 0, *, render: bool 
     ``cameras`` (names from ``slim_envs.spec.CAMERAS``, default both) and ``image_size`` (square side in
     pixels, MIN_IMAGE_SIZE..MAX_IMAGE_SIZE, default 224) choose the views; the defaults are the protocol's.
     Bad values raise a ValueError before anything is built."""
-    from slim_envs.tasks import get_task_class
     image_size, cameras = check_image_size(image_size), check_cameras(cameras)
     cls = get_task_class(task)
     return SlimEnvironment(cls(trial=protocol.check_trial(trial), condition=condition, demo=demo, split=split), render=render,

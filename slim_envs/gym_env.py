@@ -28,6 +28,7 @@ from gymnasium.vector.utils import shared_memory as _shared_memory
 
 from slim_envs.protocol import CONDITIONS, FULL_SCORE, PROTOCOL_VERSION, TASKS
 from slim_envs.spec import ACTION_DIM, CAMERAS, CONTROL_HZ, IMAGE_SIZE, PROPRIO_DIM, view_key
+from slim_envs.tasks import get_task_class
 
 PROPRIO_BOUND = 100.0
 INSTRUCTION_CHARSET = string.ascii_letters + string.digits + " ,.'-"
@@ -41,7 +42,6 @@ def env_id(task: str, condition: str) -> str:
 def register_all() -> None:
     """Register every (task, condition) with Gymnasium (idempotent), e.g. ``SlimBench/carrot_in_bowl-nominal-v2``,
     with the task's horizon as ``max_episode_steps`` and the TaskDescription wrapper outermost."""
-    from slim_envs.tasks import get_task_class
     for task in TASKS:
         for condition in CONDITIONS:
             if env_id(task, condition) not in gym.registry:
@@ -57,7 +57,7 @@ class SlimGymEnv(gym.Env):
     def __init__(self, task: str, condition: str = "nominal", *, render_mode: str | None = "rgb_array",
                  image_size: int = IMAGE_SIZE, cameras=CAMERAS, scene_render_mode: str = "fast",
                  split: str = "test"):
-        from slim_envs.env import make
+        from slim_envs.env import make   # local: registering the ids must not load MuJoCo
         if render_mode is not None and render_mode not in RENDER_MODES:
             raise ValueError(f"unknown render_mode {render_mode!r}; valid: {', '.join(RENDER_MODES)} or None")
         self._env = make(task, condition, 0, image_size=image_size, cameras=cameras,

@@ -59,7 +59,7 @@ def _guarded_init(parent_pid: int, init: Callable, init_args: tuple) -> None:
 
 def _on_ray(init, init_args, run, items, workers, ray_address) -> Iterator:
     try:
-        import ray
+        import ray   # local: ray is optional
     except ImportError as exc:
         raise RuntimeError("--backend ray needs Ray: pip install 'ray==2.60.0'") from exc
     started_here = not ray.is_initialized()

@@ -42,7 +42,7 @@ def save_png(path: str | Path, rgb: np.ndarray) -> Path:
 
 def render_scene(task: str, condition: str, trial: int, mode: str = "fast", size: int = 224,
                  split: str = "test") -> np.ndarray:
-    from slim_envs.env import make
+    from slim_envs.env import make   # local: MuJoCo only when rendering
     env = make(task, condition, trial, render_mode=mode, image_size=size, split=split)
     try:
         return views(env.reset().observation)

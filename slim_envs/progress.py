@@ -21,7 +21,7 @@ def is_terminal(stream) -> bool:
 def progress_bar(iterable=None, **kwargs):
     """``tqdm(iterable, **kwargs)`` writing to stderr unless ``file`` is given, redrawn at most once a
     second when that stream is not a terminal."""
-    from tqdm import tqdm
+    from tqdm import tqdm   # local: start-up cost
     stream = kwargs.setdefault("file", sys.stderr)
     if is_terminal(stream):
         kwargs.setdefault("dynamic_ncols", True)

@@ -13,8 +13,8 @@ from pathlib import Path
 
 def export_usd(task: str, out: str | Path, *, condition: str = "nominal", trial: int = 0, steps: int = 0,
                policy_spec: str = "noop") -> Path:
-    from mujoco.usd.exporter import USDExporter
-    from pxr import Sdf, Usd, UsdGeom
+    from mujoco.usd.exporter import USDExporter   # local: needs usd-core
+    from pxr import Sdf, Usd, UsdGeom   # local: usd-core is optional
 
     from slim_envs.env import make
     from slim_envs.policies.base import adapt

@@ -9,8 +9,10 @@ from __future__ import annotations
 import argparse
 
 from slim_envs.cli_args import name_list
+from slim_envs.conditions import available_conditions
 from slim_envs.demos.layout import CODECS, DEFAULT_CODEC
 from slim_envs.spec import IMAGE_SIZE
+from slim_envs.tasks import available_tasks
 
 
 def _positive(text: str) -> int:
@@ -21,10 +23,8 @@ def _positive(text: str) -> int:
 
 
 def cmd_generate(args) -> int:
-    from slim_envs.conditions import available_conditions
-    from slim_envs.demos.generate import DemoConfig, generate, report_table
+    from slim_envs.demos.generate import DemoConfig, generate, report_table   # local: start-up cost
     from slim_envs.demos.info import collect, write_stats
-    from slim_envs.tasks import available_tasks
     if not args.out:
         raise ValueError("--out is required to generate demos (slim-envs demos --tasks all --per-task N --out DIR)")
     cfg = DemoConfig(tasks=name_list("task", args.tasks, available_tasks()),
@@ -46,14 +46,14 @@ def cmd_generate(args) -> int:
 
 
 def cmd_verify(args) -> int:
-    from slim_envs.demos.verify import verify_dir
+    from slim_envs.demos.verify import verify_dir   # local: start-up cost
     report = verify_dir(args.dir, replay=not args.no_replay, images=args.images, show_progress=not args.quiet)
     print(report.text())
     return 0 if report.ok else 1
 
 
 def cmd_rerender(args) -> int:
-    from slim_envs.demos.rerender import rerender
+    from slim_envs.demos.rerender import rerender   # local: start-up cost
     summaries = rerender(args.dir, args.condition, args.out, workers=args.workers, image_size=args.image_size,
                          render_mode=args.render_mode, image_codec=args.image_codec, backend=args.backend,
                          show_progress=not args.quiet)

@@ -51,7 +51,7 @@ ARRAY_COMPRESSION = {"compression": "gzip", "compression_opts": 4}
 
 
 def state_spec() -> int:
-    import mujoco
+    import mujoco   # local: the format is read without the simulator
     return int(getattr(mujoco.mjtState, STATE_SPEC_NAME))
 
 
@@ -89,7 +89,7 @@ def sorted_demo_names(names) -> list[str]:
 def dataset_schema(image_size: int, proprio_dim: int, state_size: int | None,
                    image_codec: str = "gzip") -> dict[str, tuple[tuple, np.dtype]]:
     """Per-step datasets: path -> (shape after the time axis, dtype). ``state_size`` None: not checked."""
-    import h5py
+    import h5py   # local: the names and settings are used without h5py
     image = (((), h5py.vlen_dtype(np.dtype(np.uint8))) if image_codec == "jpeg"
              else ((image_size, image_size, 3), np.dtype(np.uint8)))
     return {

@@ -28,6 +28,7 @@ from slim_envs.demos.record import DemoArrays
 from slim_envs.demos.staging import StemStore
 from slim_envs.demos.frames import check_codec, codec_from_attrs, codec_of
 from slim_envs.demos.state_map import StateMap
+from slim_envs.conditions import available_conditions
 from slim_envs.demos.views import OverlapCounter, body_names, render_views, seeded_base_state, set_state
 from slim_envs.evaluation.runner import check_run_identity
 
@@ -63,7 +64,7 @@ def init(condition: str, image_size: int | None, render_mode: str, image_codec: 
 
 
 def _env(task: str, condition: str, image_size: int | None, render: bool):
-    from slim_envs.env import make
+    from slim_envs.env import make   # local: MuJoCo in the worker only
     key = (task, condition, image_size, render)
     if key not in _WORKER["envs"]:
         opts = {"image_size": image_size, "render_mode": _WORKER["render_mode"]} if render else {}
@@ -113,7 +114,6 @@ def rerender(source_dir: str, condition: str, out_dir: str, *, workers: int = 1,
              image_size: int | None = None, render_mode: str = "fast", image_codec: str | None = None,
              show_progress: bool = True) -> list[dict]:
     """Rerender every task file of ``source_dir`` into ``out_dir``; returns one summary per output file."""
-    from slim_envs.conditions import available_conditions
     protocol.check_name("condition", condition, available_conditions())
     out = Path(out_dir)
     plans = []

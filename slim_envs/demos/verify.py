@@ -50,7 +50,7 @@ class _Envs:
         self._envs: dict = {}
 
     def get(self, task: str, condition: str, image_size: int | None = None):
-        from slim_envs.env import make
+        from slim_envs.env import make   # local: MuJoCo only for a replay
         key = (task, condition, image_size)
         if key not in self._envs:
             opts = {"render": False} if image_size is None else {"image_size": image_size}

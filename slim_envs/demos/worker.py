@@ -18,9 +18,9 @@ def init(image_size: int, render_mode: str, image_codec: str = "jpeg") -> None:
 
 
 def run(key: CandidateKey) -> tuple[dict, bytes | None]:
-    from dm_control.rl.control import PhysicsError
+    from dm_control.rl.control import PhysicsError   # local: MuJoCo in the worker only
 
-    from slim_envs.env import make
+    from slim_envs.env import make   # local: MuJoCo in the worker only
     from slim_envs.experts import ExpertPolicy
     envs = _WORKER["envs"]
     cell = (key.task, key.condition)

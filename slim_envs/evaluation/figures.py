@@ -11,9 +11,9 @@ CONDITION_COLOURS = {"nominal": "#4C72B0", "background": "#DD8452", "lighting": 
 
 def progress_bar_chart(agg: dict, path: str | Path, title: str = "") -> Path:
     """Progress per task, one bar per condition, plus each task's average over conditions."""
-    import matplotlib
+    import matplotlib   # local: matplotlib only for figures
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt   # local: matplotlib only for figures
 
     tasks = list(agg["grid"]) + ["average"]
     conditions = list(agg["by_condition"])

@@ -4,10 +4,13 @@ from __future__ import annotations
 import functools
 import hashlib
 import importlib.metadata
+import os
 import platform
+import subprocess
 from pathlib import Path
 
 from slim_envs import protocol
+from slim_envs.tasks import get_task_class
 
 SEED_DOC = ("seed(ns, *parts) = uint64 little-endian of sha256('slim-bench/v1/' + '/'.join([ns, *parts]))[:8]; "
             "layout: ('layout', task, trial); perturbation: ('perturbation', task, trial, condition); "
@@ -34,7 +37,6 @@ def package_digest() -> str:
 
 def git_commit() -> str | None:
     """The checkout's commit (with '+dirty' when files differ from it), when running from a git checkout."""
-    import subprocess
     root = Path(__file__).resolve().parents[2]
     try:
         head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=10)
@@ -52,9 +54,8 @@ def machine_fingerprint() -> dict:
     """A short description of the machine a result came from: CPU, numpy's BLAS and the kernels it picked,
     numpy's CPU-dispatched SIMD level, and the MuJoCo/numpy builds. Episodes do not depend on any of these
     (tests/test_cross_cpu.py); ``leaderboard verify`` uses them to say when only the machine differs."""
-    import os
 
-    import mujoco
+    import mujoco   # local: provenance is read without the simulator (leaderboard, demos info)
     import numpy as np
     info = {"arch": platform.machine(), "cpu": platform.processor() or None, "cpu_vendor": None}
     try:
@@ -70,7 +71,7 @@ def machine_fingerprint() -> dict:
         pass
     blas = {}
     try:
-        import threadpoolctl
+        import threadpoolctl   # local: optional
         for lib in threadpoolctl.threadpool_info():
             if lib.get("user_api") == "blas":
                 blas = {"blas": f"{lib.get('internal_api')} {lib.get('version')}", "blas_coretype": lib.get("architecture")}
@@ -93,7 +94,6 @@ def asset_digest() -> str:
 
 def protocol_block(tasks, conditions, trials: int, *, replan, render_mode: str, image_size: int,
                    split: str = "test") -> dict:
-    from slim_envs.tasks import get_task_class
     return {
         "version": protocol.PROTOCOL_VERSION,
         "tasks": list(tasks),

@@ -101,7 +101,7 @@ def _worker_policy():
 
 
 def _worker_run(key: EpisodeKey) -> dict:
-    from slim_envs.env import make
+    from slim_envs.env import make   # local: MuJoCo in the worker only
     cfg: EvalConfig = _WORKER["cfg"]
     envs = _WORKER["envs"]
     if (key.task, key.condition) not in envs:

@@ -27,7 +27,7 @@ class VideoWriter:
     def close(self) -> bool:
         if not self._frames:
             return False
-        import imageio.v2 as imageio
+        import imageio.v2 as imageio   # local: imageio only for videos
         self.path.parent.mkdir(parents=True, exist_ok=True)
         tmp = self.path.with_suffix(".tmp.mp4")
         with imageio.get_writer(tmp, fps=CONTROL_HZ, codec="libx264", quality=7, macro_block_size=16,

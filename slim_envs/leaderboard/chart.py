@@ -24,7 +24,7 @@ def _label(row, ranked: bool) -> str:
 
 
 def write_chart(board: Board, path: Path) -> Path:
-    import matplotlib
+    import matplotlib   # local: matplotlib only for the chart
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 

@@ -16,7 +16,7 @@ def _database_errors(fn):
     """Report a database that cannot be reached or read as a one-line error, not a traceback."""
     @functools.wraps(fn)
     def wrapper(args):
-        from sqlalchemy.exc import SQLAlchemyError
+        from sqlalchemy.exc import SQLAlchemyError   # local: sqlalchemy only for board commands
         try:
             return fn(args)
         except SQLAlchemyError as exc:

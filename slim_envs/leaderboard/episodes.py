@@ -10,6 +10,7 @@ import re
 
 from slim_envs import protocol
 from slim_envs.leaderboard.grid import Grid
+from slim_envs.tasks import get_task_class
 
 HEX64 = re.compile(r"[0-9a-f]{64}")
 REQUIRED_FIELDS = ("task", "condition", "trial", "seed", "perturbation_seed", "policy_seed", "score",
@@ -26,7 +27,6 @@ def _is_number(x) -> bool:
 
 def task_facts(tasks) -> tuple[dict, dict, list[str]]:
     """(horizon per task, {milestone name: score} per task, problems) from this package's task classes."""
-    from slim_envs.tasks import get_task_class
     horizons, milestones, problems = {}, {}, []
     for task in tasks:
         try:

@@ -159,7 +159,7 @@ def _recorded_final_qpos(engine, entry_id: int) -> tuple[dict, dict]:
 
 def verify_entry(engine, ident, *, show_progress: bool = False, record: bool = True) -> Report:
     """Replay every episode of an entry; stores the outcome (shown on the board) unless ``record`` is off."""
-    from slim_envs.env import make
+    from slim_envs.env import make   # local: MuJoCo only for a replay
     from slim_envs.evaluation.provenance import package_digest
     from slim_envs.progress import progress_bar
     entry = storage.get_entry(engine, ident)

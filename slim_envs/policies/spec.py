@@ -73,7 +73,7 @@ def _checked(policy: Any, spec: str) -> Policy:
 
 def _expert(ctx: dict[str, Any]) -> Policy:
     try:
-        from slim_envs.experts import ExpertPolicy
+        from slim_envs.experts import ExpertPolicy   # local: the experts are optional (see the error below)
     except ImportError as exc:
         raise PolicySpecError(f"the 'expert' policy needs slim_envs.experts.ExpertPolicy, which could not be "
                               f"imported: {exc}") from exc
