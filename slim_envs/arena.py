@@ -80,7 +80,7 @@ class TableArena(composer.Arena):
             wb.add("geom", name="wall_right", type="box", size=(0.02, 2.5, wall_h), pos=(2.0, 0.6, wall_h - TABLE_HEIGHT),
                    material="wall", contype=0, conaffinity=0),
         ]
-        self.lights = [
+        self.lights = [   # the scene's lights; conditions add more with add_light
             wb.add("light", name="key_light", pos=(0.6, 1.0, 1.6), dir=(-0.35, -0.45, -0.82), directional=False,
                    diffuse=(0.55, 0.55, 0.55), specular=(0.1, 0.1, 0.1), castshadow=True),
             wb.add("light", name="fill_light", pos=(-0.8, 0.2, 1.4), dir=(0.45, 0.1, -0.88), directional=True,
@@ -91,3 +91,9 @@ class TableArena(composer.Arena):
             xyaxes=lookat_xyaxes(WORKSPACE_CAMERA_POS, WORKSPACE_CAMERA_LOOKAT), fovy=WORKSPACE_CAMERA_FOVY)
         root.visual.__getattr__("global").offwidth = max(IMAGE_SIZE, 640)
         root.visual.__getattr__("global").offheight = max(IMAGE_SIZE, MAX_IMAGE_SIZE)
+
+    def add_light(self, name: str, **attributes):
+        """Add a light to the scene (before compile); it joins ``lights``. Returns its MJCF element."""
+        light = self.mjcf_model.worldbody.add("light", name=name, **attributes)
+        self.lights.append(light)
+        return light

@@ -70,7 +70,7 @@ def test_distractors_are_clear_of_task_objects(task_id):
         env = make(task_id, "distractor", trial, render=False)
         env.reset()
         task, physics = env.task, env.physics
-        active = [(n, e) for n, (e, f) in task.distractors.items()
+        active = [(n, e) for n, (e, f) in task.extra_objects.items()
                   if physics.model.ptr.geom_contype[task.body_geoms(physics, e)].any()]
         assert 2 <= len(active) <= 5
         for _, ent in active:

@@ -2,10 +2,13 @@
 
 ``apply_to_scene`` edits the MJCF model before it is compiled (textures, lights, extra props); it is
 trial-independent (one compiled scene serves every trial), so its generator comes from
-``stable_seed("scene", task, condition)``. ``initialize_episode`` edits the model fields and state of one
-trial after the task objects are placed (which texture, which lights, where distractors go), drawing
-from the trial's perturbation stream (``slim_envs.protocol.perturbation_seed``), so a condition can never
-shift the task layout.
+``EpisodeSeeds.scene`` (``slim_envs.protocol``). ``initialize_episode`` edits the model fields and state of
+one trial after the task objects are placed (which texture, which lights, where distractors go), drawing
+from the trial's perturbation stream (``EpisodeSeeds.perturbation``), so a condition can never shift the
+task layout. The scene is edited through public hooks: ``task.arena.add_light``, ``task.attach_free``
+(extra free bodies, kept in ``task.extra_objects``), the named MJCF materials and textures.
+
+A condition registers in its own file, ``slim_envs/conditions/<name>.py``: ``register_condition(...)``.
 """
 from __future__ import annotations
 

@@ -31,20 +31,18 @@ class DistractorCondition(Condition):
     max_tries: int = 2000
 
     def apply_to_scene(self, task, rng) -> None:
-        task.distractors = {}
         for name in self.props:
-            entity = make_prop(name, model_name=f"distractor_{name}")
-            task.distractors[name] = (entity, task.attach_free(entity))
+            task.attach_free(extra_name(name), make_prop(name, model_name=extra_name(name)))
 
     def initialize_episode(self, task, physics, rng: np.random.Generator) -> None:
         model, data = physics.model.ptr, physics.data.ptr
-        names = list(task.distractors)
+        names = list(self.props)
         count = int(rng.integers(self.count_range[0], self.count_range[1] + 1))
         chosen = [names[i] for i in rng.choice(len(names), size=count, replace=False)]
         hulls = [convex_hull_2d(task.world_outline(physics, ent)) for ent in task.all_objects.values()]
         placed = []
         for k, name in enumerate(names):
-            entity, frame = task.distractors[name]
+            entity, frame = task.extra_objects[extra_name(name)]
             joint = physics.bind(frame.freejoint)
             adr, dof = int(joint.qposadr), int(joint.dofadr)
             geoms = task.body_geoms(physics, entity)
@@ -74,6 +72,11 @@ class DistractorCondition(Condition):
                     and all(norm(xy - c) >= radius + r + self.clearance for c, r in placed)):
                 return xy
         raise RuntimeError("could not place a distractor clear of the task objects; the region is too crowded")
+
+
+def extra_name(prop: str) -> str:
+    """The name of a distractor prop in the scene (``task.extra_objects``) and in the MJCF."""
+    return f"distractor_{prop}"
 
 
 def park_position(k: int) -> np.ndarray:

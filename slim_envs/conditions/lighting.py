@@ -29,10 +29,9 @@ class LightingCondition(Condition):
     min_total_intensity: float = 0.9
 
     def apply_to_scene(self, task, rng) -> None:
-        wb = task.arena.mjcf_model.worldbody
         for i in range(N_EXTRA_LIGHTS):
-            task.arena.lights.append(wb.add("light", name=f"pattern_light_{i}", pos=(0, 0.4, 1.5), dir=(0, 0, -1),
-                                            diffuse=(0, 0, 0), castshadow=False))
+            task.arena.add_light(f"pattern_light_{i}", pos=(0, 0.4, 1.5), dir=(0, 0, -1), diffuse=(0, 0, 0),
+                                 castshadow=False)
 
     def initialize_episode(self, task, physics, rng: np.random.Generator) -> None:
         model = physics.model.ptr

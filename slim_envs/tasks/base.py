@@ -74,6 +74,7 @@ class TableTask(composer.Task):
         self._physics_options()
         self.task_objects: dict[str, composer.Entity] = {}   # name -> free task object
         self.static_objects: dict[str, composer.Entity] = {} # name -> fixed task object (toaster, board)
+        self.extra_objects: dict[str, tuple] = {}             # name -> (entity, frame): free, not the task's
         self._frames: dict[int, object] = {}                  # id(entity) -> its attachment frame
         self.build_scene()
         self._trial = trial
@@ -135,11 +136,15 @@ class TableTask(composer.Task):
         keep-out areas for distractors)."""
         return {**self.task_objects, **self.static_objects}
 
-    def attach_free(self, entity: composer.Entity):
-        """Add a free-moving entity that is not a task object (e.g. a distractor); returns its frame."""
+    def attach_free(self, name: str, entity: composer.Entity):
+        """Add a free-moving entity that is not a task object (e.g. a distractor) as
+        ``extra_objects[name]``; returns its frame."""
+        if name in self.extra_objects:
+            raise ValueError(f"an extra object named {name!r} is already in the scene")
         frame = self.arena.add_free_entity(entity)
         frame.pos = self._default_free_position()
         self._frames[id(entity)] = frame
+        self.extra_objects[name] = (entity, frame)
         return frame
 
     def collision_points(self, physics, entity) -> np.ndarray:
