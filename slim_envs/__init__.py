@@ -15,6 +15,7 @@ import os
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from slim_envs.protocol import CONDITIONS, PROTOCOL_VERSION, TASKS  # noqa: E402
+from slim_envs.protocol import check_name as _check_name  # noqa: E402
 
 
 def make(task: str, condition: str = "nominal", trial: int = 0, **opts):
@@ -30,10 +31,9 @@ def make_gym(task: str, condition: str = "nominal", **opts):
     ``max_episode_steps``) and vector envs: see ``slim_envs.gym_env``."""
     import gymnasium   # local: optional for dm_env users, and slow to import
 
-    from slim_envs.gym_env import env_id, register_all
-    from slim_envs.protocol import check_name
-    check_name("task", task, TASKS)
-    check_name("condition", condition, CONDITIONS)
+    from slim_envs.gym_env import env_id, register_all   # local: needs gymnasium
+    _check_name("task", task, TASKS)
+    _check_name("condition", condition, CONDITIONS)
     register_all()
     return gymnasium.make(env_id(task, condition), **opts)
 

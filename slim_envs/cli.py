@@ -52,7 +52,7 @@ def cmd_render(args) -> int:
 
 
 def cmd_eval(args) -> int:
-    from slim_envs.evaluation.results import markdown_table
+    from slim_envs.evaluation.results import markdown_table   # local: start-up cost
     from slim_envs.evaluation.runner import EvalConfig, run_eval   # local: start-up cost
     cfg = EvalConfig(policy=args.policy, tasks=name_list("task", args.tasks, available_tasks()),
                      conditions=name_list("condition", args.conditions, available_conditions()),

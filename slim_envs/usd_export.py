@@ -16,10 +16,10 @@ def export_usd(task: str, out: str | Path, *, condition: str = "nominal", trial:
     from mujoco.usd.exporter import USDExporter   # local: needs usd-core
     from pxr import Sdf, Usd, UsdGeom   # local: usd-core is optional
 
-    from slim_envs.env import make
-    from slim_envs.policies.base import adapt
-    from slim_envs.policies.spec import load_policy
-    from slim_envs import protocol
+    from slim_envs.env import make   # local: MuJoCo and usd-core only for an export
+    from slim_envs.policies.base import adapt   # local: MuJoCo and usd-core only for an export
+    from slim_envs.policies.spec import load_policy   # local: MuJoCo and usd-core only for an export
+    from slim_envs import protocol   # local: MuJoCo and usd-core only for an export
 
     out = Path(out)
     if out.suffix not in (".usd", ".usda", ".usdc"):

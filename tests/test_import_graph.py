@@ -108,3 +108,18 @@ def test_a_cycle_through_a_function_local_relative_import_is_found(tmp_path):
     cycle = find_cycle(graph)
     assert cycle == ["pkg.a", "pkg.sub.b", "pkg.a"], cycle
     assert "pkg.sub.b (line 2) -> pkg.a" in describe(graph, cycle)
+
+
+def test_every_function_local_import_says_why():
+    """An import inside a function is there for start-up cost or an optional dependency, and says so in
+    a comment on its line; any other import belongs at the top of the module."""
+    unmarked = []
+    for name, path in module_names(PACKAGE).items():
+        lines = path.read_text().splitlines()
+        for fn in ast.walk(ast.parse("\n".join(lines), str(path))):
+            if isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                for node in ast.walk(fn):
+                    if isinstance(node, (ast.Import, ast.ImportFrom)) and "#" not in lines[node.lineno - 1]:
+                        unmarked.append(f"{path.relative_to(PACKAGE.parent)}:{node.lineno}: "
+                                        f"{lines[node.lineno - 1].strip()}")
+    assert not unmarked, "function-local imports without a comment saying why:\n" + "\n".join(sorted(set(unmarked)))

@@ -24,7 +24,7 @@ def _positive(text: str) -> int:
 
 def cmd_generate(args) -> int:
     from slim_envs.demos.generate import DemoConfig, generate, report_table   # local: start-up cost
-    from slim_envs.demos.info import collect, write_stats
+    from slim_envs.demos.info import collect, write_stats   # local: h5py
     if not args.out:
         raise ValueError("--out is required to generate demos (slim-envs demos --tasks all --per-task N --out DIR)")
     cfg = DemoConfig(tasks=name_list("task", args.tasks, available_tasks()),
@@ -66,7 +66,7 @@ def cmd_rerender(args) -> int:
 
 
 def cmd_info(args) -> int:
-    from slim_envs.demos.info import collect, text, write_stats
+    from slim_envs.demos.info import collect, text, write_stats   # local: h5py
     info = collect(args.dir)
     print(text(info))
     print(f"\nwrote {write_stats(args.dir, info)}")

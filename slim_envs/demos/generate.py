@@ -19,6 +19,7 @@ from slim_envs.parallel import execute
 from slim_envs.demos.h5write import build_task_file
 from slim_envs.demos.record import CandidateKey
 from slim_envs.evaluation.runner import check_run_identity
+from slim_envs.progress import progress_bar
 
 ZERO_KEPT_LIMIT = 10    # give up on a (task, condition) whose first this-many candidates all failed
 
@@ -157,7 +158,6 @@ def _state_size(source) -> int:
 
 
 def _progress_bar(total: int, initial: int, enabled: bool):
-    from slim_envs.progress import progress_bar
     return progress_bar(total=total, initial=min(initial, total), unit="demo", desc="demos", disable=not enabled)
 
 

@@ -31,6 +31,7 @@ from slim_envs.demos.state_map import StateMap
 from slim_envs.conditions import available_conditions
 from slim_envs.demos.views import OverlapCounter, body_names, render_views, seeded_base_state, set_state
 from slim_envs.evaluation.runner import check_run_identity
+from slim_envs.progress import progress_bar
 
 COPIED = ("actions", "obs/proprio", "rewards", "dones")
 
@@ -137,7 +138,6 @@ def rerender(source_dir: str, condition: str, out_dir: str, *, workers: int = 1,
 def _rerender_file(path: Path, demos: list[str], env_args: dict, store: StemStore, condition: str,
                    settings: RerenderSettings, workers: int, backend: str, show_progress: bool) -> dict:
     """Stage every demo not staged yet (resumable, in parallel), then build the file in demo order."""
-    from slim_envs.progress import progress_bar
     store.prepare()
     if store.final_path.exists() and _rendered_count(store.final_path) == len(demos):
         return {"file": store.final_path.name, "demos": len(demos), "interpenetration_steps": None, "skipped": True}

@@ -20,6 +20,9 @@ from slim_envs.demos.check import DemoCheck, check_file, demo_files, open_demo_f
 from slim_envs.demos.frames import FrameReader
 from slim_envs.demos.provenance import environment_facts
 from slim_envs.demos.record import get_state
+from slim_envs.demos.state_map import StateMap
+from slim_envs.demos.views import render_views, seeded_base_state, set_state
+from slim_envs.progress import progress_bar
 
 
 @dataclasses.dataclass(frozen=True)
@@ -63,7 +66,6 @@ class _Envs:
 
 
 def verify_dir(directory: str, *, replay: bool = True, images: bool = False, show_progress: bool = False) -> VerifyReport:
-    from slim_envs.progress import progress_bar
     checks, caveats, replayed = [], set(), 0
     envs = _Envs()
     try:
@@ -92,7 +94,6 @@ def _caveats(env_args: dict) -> set[str]:
 
 
 def replay_demo(envs: _Envs, path: Path, demo: str, *, images: bool = False) -> list[str]:
-    from slim_envs.demos.state_map import StateMap
     with open_demo_file(path) as f:
         group = f["data"][demo]
         attrs = dict(group.attrs)
@@ -103,7 +104,6 @@ def replay_demo(envs: _Envs, path: Path, demo: str, *, images: bool = False) -> 
         env = envs.get(task, physics_condition)
         to_stored = None
         if condition != physics_condition:
-            from slim_envs.demos.views import seeded_base_state
             shown = envs.get(task, condition)
             base = seeded_base_state(shown, candidate)
             state_map = StateMap(env.physics.model.ptr, shown.physics.model.ptr)
@@ -144,7 +144,6 @@ def _replay(env, candidate: int, actions: np.ndarray, states: np.ndarray, to_sto
 
 
 def _check_frames(env, candidate: int, states: np.ndarray, frames) -> list[str]:
-    from slim_envs.demos.views import render_views, seeded_base_state, set_state
     seeded_base_state(env, candidate)   # applies the condition's per-episode scene edits (lights, textures)
     for t, state in enumerate(states):
         set_state(env, state)

@@ -21,7 +21,7 @@ def run(key: CandidateKey) -> tuple[dict, bytes | None]:
     from dm_control.rl.control import PhysicsError   # local: MuJoCo in the worker only
 
     from slim_envs.env import make   # local: MuJoCo in the worker only
-    from slim_envs.experts import ExpertPolicy
+    from slim_envs.experts import ExpertPolicy   # local: MuJoCo in the worker only
     envs = _WORKER["envs"]
     cell = (key.task, key.condition)
     if cell not in envs:   # built for candidate 0 whichever comes first: the scene never depends on order

@@ -41,5 +41,5 @@ def progress_bar_chart(agg: dict, path: str | Path, title: str = "") -> Path:
 
 
 def conditions_sheet(tasks, conditions, trial: int, path: str | Path, split: str = "test") -> Path:
-    from slim_envs import pictures
+    from slim_envs import pictures   # local: MuJoCo only for the conditions sheet
     return pictures.save_png(path, pictures.contact_sheet(tasks, conditions, trial, mode="fast", split=split))

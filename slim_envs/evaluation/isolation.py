@@ -28,6 +28,7 @@ from typing import Any, Mapping
 from slim_envs.evaluation.episode import PolicyTimeout
 from slim_envs.policies.base import PolicyFailure, PolicyMetadataError, adapt, validate_chunk
 from slim_envs.process_guard import die_with_parent
+from slim_envs.policies.spec import load_policy
 
 # How long a policy may take to build (a checkpoint load, a server connect) before it counts as hung;
 # the per-call timeout is for one act(), much shorter than loading a large model.
@@ -69,7 +70,6 @@ def _serve(spec: str, conn, parent_pid: int | None = None) -> None:
         die_with_parent(parent_pid)
     # Ctrl-C in a terminal reaches the whole process group; the run, not the policy, decides what it means.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    from slim_envs.policies.spec import load_policy
     policy = None
     while True:
         try:

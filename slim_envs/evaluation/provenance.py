@@ -9,7 +9,10 @@ import platform
 import subprocess
 from pathlib import Path
 
+import numpy as np
+
 from slim_envs import protocol
+from slim_envs.assets_gen import assets_digest
 from slim_envs.tasks import get_task_class
 
 SEED_DOC = ("seed(ns, *parts) = uint64 little-endian of sha256('slim-bench/v1/' + '/'.join([ns, *parts]))[:8]; "
@@ -56,7 +59,6 @@ def machine_fingerprint() -> dict:
     (tests/test_cross_cpu.py); ``leaderboard verify`` uses them to say when only the machine differs."""
 
     import mujoco   # local: provenance is read without the simulator (leaderboard, demos info)
-    import numpy as np
     info = {"arch": platform.machine(), "cpu": platform.processor() or None, "cpu_vendor": None}
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
@@ -88,7 +90,6 @@ def machine_fingerprint() -> dict:
 
 
 def asset_digest() -> str:
-    from slim_envs.assets_gen import assets_digest
     return assets_digest()
 
 

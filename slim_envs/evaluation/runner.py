@@ -23,10 +23,16 @@ import numpy as np
 
 from slim_envs import protocol
 from slim_envs.evaluation.episode import EpisodeKey, run_episode
+from slim_envs.evaluation.figures import conditions_sheet, progress_bar_chart
+from slim_envs.evaluation.isolation import IsolatedPolicy, PolicyRaised
 from slim_envs.evaluation.provenance import protocol_block
 from slim_envs.evaluation.results import aggregate, markdown_table, sort_records
+from slim_envs.evaluation.run_lock import hold_run_directory
 from slim_envs.evaluation.video import VideoWriter, video_relpath
-from slim_envs.policies.base import PolicyMetadataError
+from slim_envs.parallel import BACKENDS, execute
+from slim_envs.policies.base import PolicyMetadataError, adapt
+from slim_envs.policies.spec import PolicySpecError, load_policy
+from slim_envs.progress import progress_bar
 
 
 @dataclasses.dataclass(frozen=True)
@@ -87,10 +93,7 @@ def _worker_close() -> None:
 def open_policy(cfg: EvalConfig):
     """The policy of ``cfg`` behind the full contract: in its own process unless ``cfg.isolate`` is off."""
     if cfg.isolate:
-        from slim_envs.evaluation.isolation import IsolatedPolicy
         return IsolatedPolicy(cfg.policy, timeout_s=cfg.policy_timeout_s)
-    from slim_envs.policies.base import adapt
-    from slim_envs.policies.spec import load_policy
     return adapt(load_policy(cfg.policy), f"policy spec {cfg.policy!r}")
 
 
@@ -199,8 +202,6 @@ def _resume(episodes_path: Path, cfg: EvalConfig) -> dict[str, dict]:
 
 
 def run_eval(cfg: EvalConfig, *, show_progress: bool = True) -> dict:
-    from slim_envs.evaluation.run_lock import hold_run_directory
-    from slim_envs.parallel import BACKENDS
     if cfg.backend not in BACKENDS:
         raise ValueError(f"unknown backend {cfg.backend!r}; valid backends: {', '.join(BACKENDS)}")
     out = Path(cfg.out)
@@ -245,7 +246,6 @@ def _run_locked(cfg: EvalConfig, out: Path, show_progress: bool) -> dict:
     write_json_atomic(out / "results.json", results)
     (out / "results.md").write_text(markdown_table(results["aggregate"]) + "\n")
     if cfg.figures:
-        from slim_envs.evaluation.figures import conditions_sheet, progress_bar_chart
         progress_bar_chart(results["aggregate"], out / "progress.png", title=f"policy: {cfg.policy}")
         conditions_sheet(cfg.tasks, cfg.conditions, 0, out / "conditions_trial0.png", split=cfg.split)
     return results
@@ -253,7 +253,6 @@ def _run_locked(cfg: EvalConfig, out: Path, show_progress: bool) -> dict:
 
 def _execute(cfg: EvalConfig, todo: list[EpisodeKey]):
     """Yield episode records as they finish, on the configured backend."""
-    from slim_envs.parallel import execute
     yield from execute(_worker_init, (cfg,), _worker_run, todo, workers=cfg.workers, backend=cfg.backend,
                        ray_address=cfg.ray_address, close=_worker_close)
 
@@ -261,8 +260,6 @@ def _execute(cfg: EvalConfig, todo: list[EpisodeKey]):
 def _policy_metadata(cfg: EvalConfig) -> dict:
     """The policy's self-description for results.json; a spec that cannot load, or metadata that
     results.json could not hold, is an error here, before any episode."""
-    from slim_envs.evaluation.isolation import PolicyRaised
-    from slim_envs.policies.spec import PolicySpecError
     try:
         policy = open_policy(cfg)
     except (PolicySpecError, PolicyRaised) as exc:   # the spec's own message names the problem
@@ -286,5 +283,4 @@ def _policy_metadata(cfg: EvalConfig) -> dict:
 
 
 def _progress_bar(total: int, initial: int, enabled: bool):
-    from slim_envs.progress import progress_bar
     return progress_bar(total=total, initial=initial, unit="ep", desc="eval", disable=not enabled)

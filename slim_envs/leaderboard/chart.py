@@ -25,8 +25,8 @@ def _label(row, ranked: bool) -> str:
 
 def write_chart(board: Board, path: Path) -> Path:
     import matplotlib   # local: matplotlib only for the chart
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
+    from matplotlib.backends.backend_agg import FigureCanvasAgg   # local: matplotlib only for the chart
+    from matplotlib.figure import Figure   # local: matplotlib only for the chart
 
     rows = [(r, True) for r in board.ranked] + [(r, False) for r in board.not_ranked]
     rows = rows[:MAX_BARS]

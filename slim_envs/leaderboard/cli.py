@@ -26,7 +26,7 @@ def _database_errors(fn):
 
 
 def _database(args):
-    from slim_envs.leaderboard.connect import database
+    from slim_envs.leaderboard.connect import database   # local: sqlalchemy only for board commands
     return database(args.db)
 
 
@@ -39,10 +39,10 @@ def _non_negative(text: str) -> float:
 
 @_database_errors
 def cmd_submit(args) -> int:
-    from slim_envs.leaderboard.names import check_name, check_notes
-    from slim_envs.leaderboard.stats import summarize
-    from slim_envs.leaderboard.storage import insert_submission
-    from slim_envs.leaderboard.validate import load_results, validate_results
+    from slim_envs.leaderboard.names import check_name, check_notes   # local: sqlalchemy only for board commands
+    from slim_envs.leaderboard.stats import summarize   # local: sqlalchemy only for board commands
+    from slim_envs.leaderboard.storage import insert_submission   # local: sqlalchemy only for board commands
+    from slim_envs.leaderboard.validate import load_results, validate_results   # local: sqlalchemy
     # Checked first: a refused name costs the submitter nothing, not a full validation.
     notes = check_notes(args.notes or "")
     if args.name is not None:
@@ -55,7 +55,7 @@ def cmd_submit(args) -> int:
         name = check_name(name)
     except ValueError as exc:
         raise ValueError(f"{exc} (taken from the policy's metadata; give another with --name)") from None
-    from slim_envs.leaderboard.storage import DuplicateSubmission
+    from slim_envs.leaderboard.storage import DuplicateSubmission   # local: sqlalchemy only for board commands
     with _database(args) as engine:
         try:
             entry_id = insert_submission(engine, sub, name=name, notes=notes,
@@ -79,9 +79,9 @@ def cmd_submit(args) -> int:
 
 @_database_errors
 def cmd_show(args) -> int:
-    from slim_envs.leaderboard import tables
-    from slim_envs.leaderboard.board import build_board
-    from slim_envs.leaderboard.storage import list_entries
+    from slim_envs.leaderboard import tables   # local: sqlalchemy only for board commands
+    from slim_envs.leaderboard.board import build_board   # local: sqlalchemy only for board commands
+    from slim_envs.leaderboard.storage import list_entries   # local: sqlalchemy only for board commands
     with _database(args) as engine:
         board = build_board(list_entries(engine))
     fmt = {"table": tables.format_text, "md": tables.format_markdown, "json": tables.format_json}[args.format]
@@ -91,7 +91,7 @@ def cmd_show(args) -> int:
 
 @_database_errors
 def cmd_compare(args) -> int:
-    from slim_envs.leaderboard.compare import report
+    from slim_envs.leaderboard.compare import report   # local: sqlalchemy only for board commands
     with _database(args) as engine:
         _, text = report(engine, args.a, args.b)
     print(text)
@@ -100,14 +100,14 @@ def cmd_compare(args) -> int:
 
 @_database_errors
 def cmd_ood(args) -> int:
-    from slim_envs.leaderboard.ood import report
+    from slim_envs.leaderboard.ood import report   # local: sqlalchemy only for board commands
     print(report(lambda: _database(args), args.entry))
     return 0
 
 
 @_database_errors
 def cmd_verify(args) -> int:
-    from slim_envs.leaderboard.verify import DIVERGED, verify_entry
+    from slim_envs.leaderboard.verify import DIVERGED, verify_entry   # local: sqlalchemy only for board commands
     with _database(args) as engine:
         report = verify_entry(engine, args.id, show_progress=not args.quiet)
     print(report.text())
@@ -116,9 +116,9 @@ def cmd_verify(args) -> int:
 
 @_database_errors
 def cmd_render(args) -> int:
-    from slim_envs.leaderboard.board import build_board
-    from slim_envs.leaderboard.render import render
-    from slim_envs.leaderboard.storage import list_entries
+    from slim_envs.leaderboard.board import build_board   # local: sqlalchemy only for board commands
+    from slim_envs.leaderboard.render import render   # local: sqlalchemy only for board commands
+    from slim_envs.leaderboard.storage import list_entries   # local: sqlalchemy only for board commands
     with _database(args) as engine:
         board = build_board(list_entries(engine))
     paths = render(board, args.out)

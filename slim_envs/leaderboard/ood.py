@@ -98,7 +98,7 @@ def report(engine_factory, ident: str) -> str:
         scores, grid, name = _from_results(path)
         title = f"{name} ({path})"
     else:
-        from slim_envs.leaderboard import storage
+        from slim_envs.leaderboard import storage   # local: sqlalchemy only when reading the board
         with engine_factory() as engine:
             entry = storage.get_entry(engine, ident)
         scores, grid, title = entry.scores, entry.grid, f"#{entry.id} {entry.name}"

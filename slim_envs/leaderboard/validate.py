@@ -28,6 +28,7 @@ from slim_envs.evaluation.results import aggregate, sort_records
 from slim_envs.leaderboard import action_logs
 from slim_envs.leaderboard.episodes import HEX64, check_records, task_facts
 from slim_envs.leaderboard.grid import Grid, protocol_grid
+from slim_envs.assets_gen import assets_digest
 from slim_envs.spec import IMAGE_SIZE
 
 PROTOCOL_RENDER_MODE = "fast"
@@ -160,7 +161,6 @@ def validate_results(results, results_dir: Path | None, *, allow_partial: bool =
                      required: Grid | None = None) -> Submission:
     """The validated submission, or SubmissionError listing every problem. ``required`` is the grid a
     complete entry covers (the protocol's by default; tests pass a smaller one)."""
-    from slim_envs.assets_gen import assets_digest
     required = (required or protocol_grid()).in_protocol_order()
     problems: list[str] = []
     if not isinstance(results, dict) or not all(k in results for k in ("protocol", "policy", "per_episode",

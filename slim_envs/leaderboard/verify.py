@@ -20,6 +20,9 @@ import dataclasses
 import json
 
 from slim_envs.leaderboard import storage
+from slim_envs.assets_gen import assets_digest
+from slim_envs.evaluation.provenance import machine_fingerprint, package_digest, package_version
+from slim_envs.progress import progress_bar
 
 
 IDENTICAL, SAME_OUTCOME, DIVERGED = "identical", "same outcome", "diverged"
@@ -122,8 +125,6 @@ def replay_episode(env, rec: dict, final_qpos=None) -> EpisodeResult:
 
 def _caveats(entry: storage.Entry, protocol_block: dict) -> list[str]:
     """What differs between the run that made the entry and this replay, most likely cause first."""
-    from slim_envs.assets_gen import assets_digest
-    from slim_envs.evaluation.provenance import machine_fingerprint, package_digest, package_version
     out = []
     if entry.package_sha256 != package_digest():
         out.append("the benchmark's source differs from the entry's (package sha256); a changed simulator "
@@ -160,8 +161,6 @@ def _recorded_final_qpos(engine, entry_id: int) -> tuple[dict, dict]:
 def verify_entry(engine, ident, *, show_progress: bool = False, record: bool = True) -> Report:
     """Replay every episode of an entry; stores the outcome (shown on the board) unless ``record`` is off."""
     from slim_envs.env import make   # local: MuJoCo only for a replay
-    from slim_envs.evaluation.provenance import package_digest
-    from slim_envs.progress import progress_bar
     entry = storage.get_entry(engine, ident)
     if not entry.has_action_logs:
         raise ValueError(f"entry {entry.id} ({entry.name!r}) has no action logs to replay; evaluate with "

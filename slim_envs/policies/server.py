@@ -28,6 +28,7 @@ import ipaddress
 import logging
 import queue
 import signal
+import socket
 import sys
 import threading
 import time
@@ -327,7 +328,6 @@ def _serve_command(args: argparse.Namespace) -> int:
 
 def _port_problem(host: str, port: int) -> str | None:
     """Why ``host:port`` cannot be listened on (in use, not an address of this machine), or None."""
-    import socket
     if port == 0:
         return None
     try:

@@ -106,7 +106,7 @@ def load_policy(spec: str, **ctx: Any) -> Policy:
     if spec in builtins:
         return _checked(builtins[spec](), spec)
     if spec.startswith(("ws://", "wss://")):
-        from slim_envs.policies.remote import RemotePolicy
+        from slim_envs.policies.remote import RemotePolicy   # local: websockets is optional
         return _call_with_ctx(RemotePolicy, (spec,), ctx)
     prefix, sep, text = spec.partition(":")
     if sep:
