@@ -13,13 +13,13 @@ from pathlib import Path
 
 def export_usd(task: str, out: str | Path, *, condition: str = "nominal", trial: int = 0, steps: int = 0,
                policy_spec: str = "noop") -> Path:
-    from mujoco.usd.exporter import USDExporter
-    from pxr import Sdf, Usd, UsdGeom
+    from mujoco.usd.exporter import USDExporter   # local: needs usd-core
+    from pxr import Sdf, Usd, UsdGeom   # local: usd-core is optional
 
-    from slim_envs.env import make
-    from slim_envs.policies.base import adapt
-    from slim_envs.policies.spec import load_policy
-    from slim_envs import protocol
+    from slim_envs.env import make   # local: MuJoCo and usd-core only for an export
+    from slim_envs.policies.base import adapt   # local: MuJoCo and usd-core only for an export
+    from slim_envs.policies.spec import load_policy   # local: MuJoCo and usd-core only for an export
+    from slim_envs import protocol   # local: MuJoCo and usd-core only for an export
 
     out = Path(out)
     if out.suffix not in (".usd", ".usda", ".usdc"):
@@ -34,7 +34,7 @@ def export_usd(task: str, out: str | Path, *, condition: str = "nominal", trial:
         exporter.update_scene(data=env.physics.data.ptr)
         if steps:
             policy = adapt(load_policy(policy_spec), f"policy spec {policy_spec!r}")
-            policy.reset(ts.observation["instruction"], seed=protocol.policy_seed(task, trial, condition))
+            policy.reset(ts.observation["instruction"], seed=protocol.EpisodeSeeds(task, trial, condition).policy)
             chunk = []
             for _ in range(steps):
                 if not chunk:

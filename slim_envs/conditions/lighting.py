@@ -15,6 +15,7 @@ import numpy as np
 
 from slim_envs.numerics import norm
 from slim_envs.conditions.base import Condition
+from slim_envs.registry import register_condition
 
 N_EXTRA_LIGHTS = 3
 
@@ -28,10 +29,9 @@ class LightingCondition(Condition):
     min_total_intensity: float = 0.9
 
     def apply_to_scene(self, task, rng) -> None:
-        wb = task.arena.mjcf_model.worldbody
         for i in range(N_EXTRA_LIGHTS):
-            task.arena.lights.append(wb.add("light", name=f"pattern_light_{i}", pos=(0, 0.4, 1.5), dir=(0, 0, -1),
-                                            diffuse=(0, 0, 0), castshadow=False))
+            task.arena.add_light(f"pattern_light_{i}", pos=(0, 0.4, 1.5), dir=(0, 0, -1), diffuse=(0, 0, 0),
+                                 castshadow=False)
 
     def initialize_episode(self, task, physics, rng: np.random.Generator) -> None:
         model = physics.model.ptr
@@ -64,4 +64,5 @@ class LightingCondition(Condition):
         model.vis.headlight.ambient[:] = 0.5 * headlight * tint
 
 
-LIGHTING = LightingCondition("lighting", "coloured lights and light patterns: colour, direction, intensity")
+LIGHTING = register_condition(LightingCondition(
+    "lighting", "coloured lights and light patterns: colour, direction, intensity"))

@@ -28,8 +28,10 @@ from slim_envs.demos.record import DemoArrays
 from slim_envs.demos.staging import StemStore
 from slim_envs.demos.frames import check_codec, codec_from_attrs, codec_of
 from slim_envs.demos.state_map import StateMap
+from slim_envs.conditions import available_conditions
 from slim_envs.demos.views import OverlapCounter, body_names, render_views, seeded_base_state, set_state
 from slim_envs.evaluation.runner import check_run_identity
+from slim_envs.progress import progress_bar
 
 COPIED = ("actions", "obs/proprio", "rewards", "dones")
 
@@ -63,7 +65,7 @@ def init(condition: str, image_size: int | None, render_mode: str, image_codec: 
 
 
 def _env(task: str, condition: str, image_size: int | None, render: bool):
-    from slim_envs.env import make
+    from slim_envs.env import make   # local: MuJoCo in the worker only
     key = (task, condition, image_size, render)
     if key not in _WORKER["envs"]:
         opts = {"image_size": image_size, "render_mode": _WORKER["render_mode"]} if render else {}
@@ -102,7 +104,7 @@ def run(job: RerenderJob) -> tuple[dict, bytes]:
     datasets = {**{f"obs/{v}": np.stack(frames[v]) for v in layout.VIEWS}, **copied, "states": np.stack(mapped)}
     attrs.update(condition=condition, image_size=size, render_mode=_WORKER["render_mode"],
                  image_codec=_WORKER["image_codec"] or codec_from_attrs(attrs),
-                 perturbation_seed=np.uint64(protocol.perturbation_seed(task, candidate, condition, demo=True)),
+                 perturbation_seed=np.uint64(protocol.EpisodeSeeds(task, candidate, condition, "demo").perturbation),
                  rerendered_from=f"{Path(job.source).name}/{job.demo}", interpenetration_steps=int(overlapping))
     record = {"task": task, "condition": condition, "candidate": job.out_index, "score": float(attrs["score"]),
               "error": None, "interpenetration_steps": int(overlapping), "steps": len(states)}
@@ -113,7 +115,6 @@ def rerender(source_dir: str, condition: str, out_dir: str, *, workers: int = 1,
              image_size: int | None = None, render_mode: str = "fast", image_codec: str | None = None,
              show_progress: bool = True) -> list[dict]:
     """Rerender every task file of ``source_dir`` into ``out_dir``; returns one summary per output file."""
-    from slim_envs.conditions import available_conditions
     protocol.check_name("condition", condition, available_conditions())
     out = Path(out_dir)
     plans = []
@@ -137,7 +138,6 @@ def rerender(source_dir: str, condition: str, out_dir: str, *, workers: int = 1,
 def _rerender_file(path: Path, demos: list[str], env_args: dict, store: StemStore, condition: str,
                    settings: RerenderSettings, workers: int, backend: str, show_progress: bool) -> dict:
     """Stage every demo not staged yet (resumable, in parallel), then build the file in demo order."""
-    from slim_envs.progress import progress_bar
     store.prepare()
     if store.final_path.exists() and _rendered_count(store.final_path) == len(demos):
         return {"file": store.final_path.name, "demos": len(demos), "interpenetration_steps": None, "skipped": True}

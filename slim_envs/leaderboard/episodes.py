@@ -10,6 +10,7 @@ import re
 
 from slim_envs import protocol
 from slim_envs.leaderboard.grid import Grid
+from slim_envs.tasks import get_task_class
 
 HEX64 = re.compile(r"[0-9a-f]{64}")
 REQUIRED_FIELDS = ("task", "condition", "trial", "seed", "perturbation_seed", "policy_seed", "score",
@@ -26,7 +27,6 @@ def _is_number(x) -> bool:
 
 def task_facts(tasks) -> tuple[dict, dict, list[str]]:
     """(horizon per task, {milestone name: score} per task, problems) from this package's task classes."""
-    from slim_envs.tasks import get_task_class
     horizons, milestones, problems = {}, {}, []
     for task in tasks:
         try:
@@ -41,10 +41,10 @@ def task_facts(tasks) -> tuple[dict, dict, list[str]]:
 
 def check_seeds(rec: dict, where: str, problems: list[str]) -> None:
     task, cond, trial = rec["task"], rec["condition"], rec["trial"]
-    expected = {"seed": ("layout_seed", protocol.layout_seed(task, trial)),
-                "perturbation_seed": ("perturbation_seed", protocol.perturbation_seed(task, trial, cond)),
-                "policy_seed": ("policy_seed", protocol.policy_seed(task, trial, cond))}
-    for field, (func, want) in expected.items():
+    expected = protocol.EpisodeSeeds(task, trial, cond).record()
+    functions = {"seed": "layout_seed", "perturbation_seed": "perturbation_seed", "policy_seed": "policy_seed"}
+    for field, want in expected.items():
+        func = functions[field]
         if rec[field] != want:
             problems.append(f"{where}: {field} is {rec[field]!r} but slim_envs.protocol.{func} gives {want}")
 

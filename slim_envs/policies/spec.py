@@ -73,7 +73,7 @@ def _checked(policy: Any, spec: str) -> Policy:
 
 def _expert(ctx: dict[str, Any]) -> Policy:
     try:
-        from slim_envs.experts import ExpertPolicy
+        from slim_envs.experts import ExpertPolicy   # local: the experts are optional (see the error below)
     except ImportError as exc:
         raise PolicySpecError(f"the 'expert' policy needs slim_envs.experts.ExpertPolicy, which could not be "
                               f"imported: {exc}") from exc
@@ -106,7 +106,7 @@ def load_policy(spec: str, **ctx: Any) -> Policy:
     if spec in builtins:
         return _checked(builtins[spec](), spec)
     if spec.startswith(("ws://", "wss://")):
-        from slim_envs.policies.remote import RemotePolicy
+        from slim_envs.policies.remote import RemotePolicy   # local: websockets is optional
         return _call_with_ctx(RemotePolicy, (spec,), ctx)
     prefix, sep, text = spec.partition(":")
     if sep:
