@@ -74,7 +74,7 @@ def cmd_info(args) -> int:
 
 
 def cmd_export(args) -> int:
-    from slim_envs.demos.export import export
+    from slim_envs.demos.export import export   # local: the exporters load pyarrow, h5py, cv2 and ffmpeg
     result = export(args.dir, args.format, args.out, image_size=args.image_size, force=args.force,
                     show_progress=not args.quiet)
     if args.format == "lerobot":

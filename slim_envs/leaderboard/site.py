@@ -31,6 +31,7 @@ from slim_envs.leaderboard.grid import Grid
 from slim_envs.leaderboard.names import MAX_NOTES_CHARS, cell_text
 from slim_envs.leaderboard.render import _CSS, render
 from slim_envs.leaderboard.stats import Comparison, compare, shared_grid
+from slim_envs.leaderboard.validate import content_sha256
 
 ENTRY_DIR, COMPARE_DIR, VIDEO_DIR = "entries", "compare", "videos"
 DEFAULT_RUNS = Path(__file__).resolve().parents[2] / "runs"
@@ -184,7 +185,6 @@ and p &lt; 0.05); red: B ahead and resolved; grey: not resolved. Hover a cell fo
 # ---------------------------------------------------------------------------- runs and videos
 def find_runs(dirs) -> dict[str, Path]:
     """content sha256 -> run folder, for every readable results.json in (or one or two levels under) ``dirs``."""
-    from slim_envs.leaderboard.validate import content_sha256
     found = {}
     for d in dirs or ():
         d = Path(d)

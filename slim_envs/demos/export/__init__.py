@@ -13,13 +13,14 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
+from slim_envs.demos.export import lerobot, robomimic
+from slim_envs.demos.export.source import scan
+
 FORMATS = ("lerobot", "robomimic")
 
 
 def export(directory: str | Path, fmt: str, out: str | Path, *, image_size: int | None = None,
            force: bool = False, show_progress: bool = False):
-    from slim_envs.demos.export import lerobot, robomimic
-    from slim_envs.demos.export.source import scan
     if fmt not in FORMATS:
         raise ValueError(f"unknown export format {fmt!r}; choose one of {', '.join(FORMATS)}")
     if image_size is not None and image_size < 8:

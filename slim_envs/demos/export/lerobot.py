@@ -23,6 +23,8 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
 
 from slim_envs.demos.export import lerobot_stats as lstats
 from slim_envs.demos.export import video
@@ -104,7 +106,6 @@ def _episode_columns(demo: SourceDemo, episode: int, first_index: int, task_inde
 
 
 def _table(columns: dict[str, np.ndarray], feats: dict):
-    import pyarrow as pa
     arrays, names = [], []
     for key, ft in feats.items():
         if ft["dtype"] == "video":
@@ -121,7 +122,6 @@ def _table(columns: dict[str, np.ndarray], feats: dict):
 
 def _tasks_table(tasks: dict[str, int]):
     """tasks.parquet as pandas writes a frame indexed by task string (what LeRobot reads with pandas)."""
-    import pyarrow as pa
     pandas_meta = {"index_columns": ["task"], "column_indexes": [],
                    "columns": [{"name": "task_index", "field_name": "task_index", "pandas_type": "int64",
                                 "numpy_type": "int64", "metadata": None},
@@ -194,8 +194,6 @@ class LeRobotWriter:
         self._writers.clear()
 
     def _flush_data(self) -> None:
-        import pyarrow as pa
-        import pyarrow.parquet as pq
         if not self._data_tables:
             return
         path = self.out / self._data_slot.fmt(DATA_PATH)
@@ -205,8 +203,6 @@ class LeRobotWriter:
         self._data_slot.advance()
 
     def finish(self, files: list[SourceFile]) -> dict:
-        import pyarrow as pa
-        import pyarrow.parquet as pq
         self._flush_data()
         self.close_videos()
         meta = self.out / "meta"

@@ -16,6 +16,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import imageio_ffmpeg
 
 CODEC = "h264"
 ENCODER = "libx264"
@@ -31,7 +32,6 @@ def encoding_info(height: int, width: int, fps: int) -> dict:
 
 
 def ffmpeg_exe() -> str:
-    import imageio_ffmpeg
     return imageio_ffmpeg.get_ffmpeg_exe()
 
 
@@ -39,7 +39,6 @@ class Mp4Writer:
     """Append (T, H, W, 3) uint8 frames to one MP4; ``frames`` counts what was written."""
 
     def __init__(self, path: Path, height: int, width: int, fps: int):
-        import imageio_ffmpeg
         if PIX_FMT == "yuv420p" and (height % 2 or width % 2):
             raise ValueError(f"yuv420p needs even frame sizes, got {width}x{height}")
         self.path, self.shape, self.frames = Path(path), (height, width, 3), 0
@@ -69,7 +68,6 @@ class Mp4Writer:
 
 def read_mp4(path: Path) -> np.ndarray:
     """Every frame of an MP4 as (T, H, W, 3) uint8 RGB (for checks; decodes with the same ffmpeg)."""
-    import imageio_ffmpeg
     gen = imageio_ffmpeg.read_frames(str(path), pix_fmt="rgb24")
     meta = gen.__next__()
     width, height = meta["size"]
