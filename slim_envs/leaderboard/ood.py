@@ -15,8 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from slim_envs.leaderboard.grid import Grid
-from slim_envs.leaderboard.stats import (BOOTSTRAP_SAMPLES, SEED, _bootstrap_means, _interval, _resample_index,
-                                         score_array, sign_flip_p)
+from slim_envs.leaderboard.stats import BOOTSTRAP_SAMPLES, SEED, paired_difference, score_array
 
 REFERENCE = "nominal"
 
@@ -45,17 +44,15 @@ def condition_effects(scores: dict, grid: Grid, samples: int = BOOTSTRAP_SAMPLES
                          "compare against it")
     arr = score_array(scores, grid)                                   # (T, C, N)
     ref = arr[:, grid.conditions.index(REFERENCE), :]                 # (T, N)
-    idx = _resample_index(arr.shape[0], arr.shape[2], samples, seed)
     out = []
     for j, condition in enumerate(grid.conditions):
         if condition == REFERENCE:
             continue
         units = arr[:, j, :] - ref                                    # (T, N) paired differences
-        flat = units.ravel()
+        diff, ci, p = paired_difference(units, samples, seed)
         out.append(ConditionEffect(
             condition=condition, progress=float(arr[:, j, :].mean() * 100.0), nominal=float(ref.mean() * 100.0),
-            diff=float(flat.mean() * 100.0), ci=_interval(_bootstrap_means(units, idx)),
-            p=sign_flip_p(flat, seed=seed), worse=int(np.sum(flat < 0)), better=int(np.sum(flat > 0)),
+            diff=diff, ci=ci, p=p, worse=int(np.sum(units < 0)), better=int(np.sum(units > 0)),
             by_task={t: float(units[k].mean() * 100.0) for k, t in enumerate(grid.tasks)}))
     return out
 

@@ -117,6 +117,15 @@ def sign_flip_p(diffs: np.ndarray, samples: int = PERMUTATION_SAMPLES, seed: int
     return (hits + 1) / (samples + 1)
 
 
+def paired_difference(units: np.ndarray, samples: int = BOOTSTRAP_SAMPLES,
+                      seed: int = SEED) -> tuple[float, tuple[float, float], float]:
+    """(T, N) paired differences per trial -> (100 x their mean, its 95% paired bootstrap interval, the
+    two-sided sign-flip p). Shared by ``compare`` (entry A - entry B) and ``ood`` (condition - nominal)."""
+    idx = _resample_index(units.shape[0], units.shape[1], samples, seed)
+    flat = units.ravel()
+    return float(flat.mean() * 100.0), _interval(_bootstrap_means(units, idx)), sign_flip_p(flat, seed=seed)
+
+
 @dataclasses.dataclass(frozen=True)
 class Comparison:
     grid: Grid
@@ -142,14 +151,13 @@ def compare(a_scores: dict, a_grid: Grid, b_scores: dict, b_grid: Grid, samples:
         raise ValueError("the two entries share no episode (no common task, condition and trial)")
     a, b = score_array(a_scores, grid), score_array(b_scores, grid)
     units = (a - b).mean(axis=1)                           # (T, N) paired differences per trial
-    idx = _resample_index(units.shape[0], units.shape[1], samples, seed)
+    diff, ci, p = paired_difference(units, samples, seed)
     flat = units.ravel()
     sd = float(flat.std(ddof=1)) if flat.size > 1 else 0.0
-    diff = float(flat.mean() * 100.0)
     needed = None
     if diff != 0.0 and sd > 0.0:
         needed = math.ceil(((_Z_ALPHA + _Z_POWER) * sd * 100.0 / abs(diff)) ** 2 / len(grid.tasks))
     return Comparison(grid=grid, a=float(a.mean() * 100.0), b=float(b.mean() * 100.0), diff=diff,
-                      ci=_interval(_bootstrap_means(units, idx)), p=sign_flip_p(flat, seed=seed),
+                      ci=ci, p=p,
                       units=int(flat.size), a_better=int(np.sum(flat > 0)), b_better=int(np.sum(flat < 0)),
                       trials_needed=needed)

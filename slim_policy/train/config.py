@@ -65,6 +65,11 @@ class TrainConfig:
             raise ValueError(f"stage must be one of {STAGES}, got {stage}")
         return self.stage1 if stage == 1 else self.stage2
 
+    def draws_per_observation(self, stage: int) -> int:
+        """(tau, eps) draws per observation: ``flow_samples`` in Stage 2; Stage 1's IDM/FDM take one."""
+        self.stage(stage)                     # refuses an unknown stage
+        return self.flow_samples if stage == 2 else 1
+
     def group_lrs(self) -> dict[str, float]:
         return {"action": self.lr_action, "vision": self.lr_vision, "rest": self.lr_rest}
 

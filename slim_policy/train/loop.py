@@ -253,7 +253,7 @@ def _prepare(opts: TrainOptions, d: ddp.Dist) -> _Session:
                         vision_weights=opts.vision_weights if resumed is None else None).train()
     if init_dir is not None and resumed is None:     # on a resume the checkpoint holds the weights
         load_init(model, init_dir)
-    frozen = freeze_unused(model, opts.stage, train_cfg.flow_samples if opts.stage == 2 else 1)
+    frozen = freeze_unused(model, opts.stage, train_cfg.draws_per_observation(opts.stage))
     ema = EmaEncoder(model.vision, model_cfg.ema_momentum) if opts.stage == 1 and opts.ema else None
     optimizer = build_optimizer(model, train_cfg)
     pos = load_training_state(resumed, model, optimizer, ema) if resumed is not None else Position()
@@ -296,7 +296,7 @@ def _step(s: _Session, collated, params: list[torch.Tensor], amp, stop: threadin
     lrs = set_learning_rates(s.optimizer, s.pos.step, tcfg.stage(s.opts.stage).warmup_steps, s.total, tcfg.lr_min)
     local = s.batch_size // d.world
     tau, noise = flow_draws(cfg, s.opts.seed, s.pos.step, s.batch_size, d.rank * local, (d.rank + 1) * local,
-                            tcfg.flow_samples if s.opts.stage == 2 else 1)
+                            tcfg.draws_per_observation(s.opts.stage))
     batch = to_batch(collated, s.language, cfg.vision.image_size, d.device, s.opts.stage, tau, noise)
     if tcfg.shift_pad:
         batch = _augment(batch, tcfg.shift_pad, s.opts.seed, s.pos.step, s.batch_size, d.rank * local,
