@@ -3,8 +3,9 @@
 Registered as the ``slim`` entry point of group ``slim_envs.policies``: ``slim:SPEC`` on the command line
 calls ``policy_from_spec(SPEC)``. SPEC is a checkpoint directory, its model.safetensors or a run directory
 (see slim_policy.checkpoint), optionally followed by ``?key=value&...`` with keys
-``device`` (cpu | cuda), ``dtype`` (fp32 | bf16), ``seed`` (int), ``language_path`` (T5-small dir) and
-``lang_cache`` (on-disk embedding cache dir), e.g. ``slim:runs/a?device=cuda&dtype=bf16``.
+``device`` (cpu | cuda), ``dtype`` (fp32 | bf16), ``seed`` (int), ``threads`` (int), ``noise_scale``
+(float in (0, 1]: the sampling temperature, see slim_policy.sampling.initial_noise), ``language_path``
+(T5-small dir) and ``lang_cache`` (on-disk embedding cache dir), e.g. ``slim:runs/a?device=cuda&dtype=bf16``.
 
 Each episode is reproducible on its own: ``reset`` reseeds the sampling noise generator, so a trial's
 actions do not depend on which episodes ran before it.
@@ -29,8 +30,9 @@ from slim_policy.sampling import predict_chunk
 
 VIEWS = ("workspace_rgb", "wrist_rgb")   # the order the model was trained on
 DTYPES = {"fp32": torch.float32, "bf16": torch.bfloat16}
-SPEC_KEYS = ("device", "dtype", "seed", "language_path", "lang_cache", "threads")
+SPEC_KEYS = ("device", "dtype", "seed", "language_path", "lang_cache", "threads", "noise_scale")
 INT_SPEC_KEYS = ("seed", "threads")
+FLOAT_SPEC_KEYS = ("noise_scale",)
 # CPU inference threads. One call of the tiny preset is a few small matmuls: on the 2-core dev machine it
 # took 16.8 ms with 1 torch thread and 163 ms with 2 (OpenMP hand-off costs more than the work), and
 # ~1.1 s with two evaluation workers of 2 threads each. Each evaluation worker is its own process.
@@ -61,8 +63,10 @@ def _view(observation: Mapping[str, Any], key: str) -> np.ndarray:
 
 class SlimPolicy(Policy):
     def __init__(self, model: SlimModel, stats: NormStats, language: LanguageCache,
-                 device: str = "cpu", seed: int = 0, source: str | None = None):
+                 device: str = "cpu", seed: int = 0, source: str | None = None, noise_scale: float = 1.0):
         cfg = model.cfg
+        if not (0.0 < noise_scale <= 1.0):       # also refuses NaN
+            raise ValueError(f"noise_scale must be in (0, 1], got {noise_scale}")
         if cfg.action_dim != ACTION_DIM or cfg.proprio_dim != PROPRIO_DIM or cfg.vision.num_views != len(VIEWS):
             raise ValueError(f"checkpoint expects action_dim {cfg.action_dim}, proprio_dim {cfg.proprio_dim}, "
                              f"{cfg.vision.num_views} views; the benchmark has {ACTION_DIM}, {PROPRIO_DIM}, "
@@ -70,14 +74,14 @@ class SlimPolicy(Policy):
         if stats.action.dim != ACTION_DIM:
             raise ValueError(f"action normaliser has {stats.action.dim} dims, expected {ACTION_DIM}")
         self.model, self.stats, self.language = model.eval(), stats, language
-        self.device, self.seed, self.source = device, seed, source
+        self.device, self.seed, self.source, self.noise_scale = device, seed, source, float(noise_scale)
         self.generator = torch.Generator(device=device).manual_seed(seed)
         self._instruction: str | None = None
 
     @classmethod
     def load(cls, spec: str | Path, device: str | None = None, dtype: str = "fp32", seed: int = 0,
              language_path: str | None = None, lang_cache: str | None = None,
-             threads: int = DEFAULT_CPU_THREADS) -> "SlimPolicy":
+             threads: int = DEFAULT_CPU_THREADS, noise_scale: float = 1.0) -> "SlimPolicy":
         device = check_device(device or default_device())
         if threads < 1:
             raise ValueError(f"threads must be >= 1, got {threads}")
@@ -88,7 +92,7 @@ class SlimPolicy(Policy):
         model, stats, directory = load_checkpoint(spec, device=device, dtype=DTYPES[dtype])
         encoder = build_encoder(model.cfg.language, path=language_path, device="cpu")
         language = LanguageCache(encoder, model.cfg.language.max_tokens, cache_dir=lang_cache)
-        return cls(model, stats, language, device=device, seed=seed, source=str(directory))
+        return cls(model, stats, language, device=device, seed=seed, source=str(directory), noise_scale=noise_scale)
 
     def metadata(self) -> dict[str, Any]:
         meta = super().metadata()
@@ -98,7 +102,7 @@ class SlimPolicy(Policy):
                      "horizon": self.model.cfg.horizon, "flow_steps": self.model.cfg.num_flow_steps,
                      "language_encoder": self.model.cfg.language.encoder, "device": self.device,
                      "dtype": str(next(self.model.parameters()).dtype).removeprefix("torch."),
-                     "seed": self.seed})
+                     "seed": self.seed, "noise_scale": self.noise_scale})
         return meta
 
     def reset(self, instruction: str) -> None:
@@ -119,7 +123,7 @@ class SlimPolicy(Policy):
         lang, lang_mask = self.language.batch([str(instruction)], self.device)          # (1, L, Dl), (1, L)
         chunk = predict_chunk(self.model, torch.from_numpy(views).to(self.device),
                               torch.from_numpy(proprio)[None].to(self.device), lang, lang_mask,
-                              self.generator)                                           # (1, H, A)
+                              self.generator, self.noise_scale)                         # (1, H, A)
         actions = self.stats.action.unnormalize(chunk[0].float().cpu().numpy())         # (H, A)
         return np.clip(actions, -1.0, 1.0).astype(np.float32)
 
@@ -137,6 +141,11 @@ def parse_spec(spec: str) -> tuple[str, dict[str, Any]]:
                 value = int(value)
             except ValueError:
                 raise ValueError(f"slim: option {key} must be an integer, got {value!r}") from None
+        if key in FLOAT_SPEC_KEYS:
+            try:
+                value = float(value)
+            except ValueError:
+                raise ValueError(f"slim: option {key} must be a number, got {value!r}") from None
         options[key] = value
     return path, options
 

@@ -14,19 +14,23 @@ from slim_policy.vision import preprocess
 
 
 def initial_noise(model: SlimModel, batch: int, generator: torch.Generator | None,
-                  device: torch.device) -> torch.Tensor:
-    """float32 whatever the model's dtype: the Euler sum is accumulated at full precision."""
+                  device: torch.device, scale: float = 1.0) -> torch.Tensor:
+    """float32 whatever the model's dtype: the Euler sum is accumulated at full precision. ``scale`` < 1
+    starts the flow nearer the middle of the noise distribution (a sampling temperature): the samples move
+    toward the conditional mode, trading diversity for precision; 1.0 is the trained distribution."""
     cfg = model.cfg
-    return torch.randn(batch, cfg.horizon, cfg.action_dim, generator=generator, device=device)   # (B, H, A)
+    noise = torch.randn(batch, cfg.horizon, cfg.action_dim, generator=generator, device=device)   # (B, H, A)
+    return noise if scale == 1.0 else noise * scale
 
 
 @torch.no_grad()
 def sample_actions(model: SlimModel, latent: torch.Tensor, proprio: torch.Tensor, lang: torch.Tensor,
                    lang_mask: torch.Tensor, generator: torch.Generator | None = None,
-                   noise: torch.Tensor | None = None, cached: bool = True) -> torch.Tensor:
+                   noise: torch.Tensor | None = None, cached: bool = True,
+                   noise_scale: float = 1.0) -> torch.Tensor:
     """Z_t (B, Nc, Dv), proprio (B, P), language (B, L, Dl) + mask -> normalised chunk (B, H, A)."""
     if noise is None:
-        noise = initial_noise(model, latent.shape[0], generator, latent.device)
+        noise = initial_noise(model, latent.shape[0], generator, latent.device, noise_scale)
     if cached:
         cache = model.build_cache(latent, proprio, lang, lang_mask)
 
@@ -41,9 +45,11 @@ def sample_actions(model: SlimModel, latent: torch.Tensor, proprio: torch.Tensor
 
 @torch.no_grad()
 def predict_chunk(model: SlimModel, views: torch.Tensor, proprio: torch.Tensor, lang: torch.Tensor,
-                  lang_mask: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
+                  lang_mask: torch.Tensor, generator: torch.Generator | None = None,
+                  noise_scale: float = 1.0) -> torch.Tensor:
     """uint8 views (B, V, H, W, 3) -> normalised chunk (B, H, A): encoder + cached sampling."""
     dtype = next(model.parameters()).dtype
     images = preprocess(views, model.cfg.vision.image_size).to(dtype)                   # (B, V, 3, S, S)
     latent = model.encode_views(images)                                                 # (B, Nc, Dv)
-    return sample_actions(model, latent, proprio.to(dtype), lang.to(dtype), lang_mask, generator)
+    return sample_actions(model, latent, proprio.to(dtype), lang.to(dtype), lang_mask, generator,
+                          noise_scale=noise_scale)

@@ -113,6 +113,28 @@ def test_spec_options():
     assert parse_spec("runs/a?threads=2") == ("runs/a", {"threads": 2})
     with pytest.raises(ValueError, match="slim: option threads must be an integer, got 'two'"):
         parse_spec("runs/a?threads=two")
+    assert parse_spec("runs/a?noise_scale=0.5") == ("runs/a", {"noise_scale": 0.5})
+    with pytest.raises(ValueError, match="slim: option noise_scale must be a number, got 'low'"):
+        parse_spec("runs/a?noise_scale=low")
+
+
+def test_noise_scale_is_a_sampling_temperature(ckpt):
+    """Near 0 every seed starts the flow at the same point, so the chunk no longer depends on the seed; at 1
+    it does. Out-of-range scales (and NaN) are refused when the policy is built."""
+    _, path, _ = ckpt
+
+    def chunk(seed, scale):
+        policy = policy_from_spec(f"{path}?seed={seed}&noise_scale={scale}")
+        policy.reset("put the carrot in the bowl")
+        assert policy.metadata()["noise_scale"] == scale
+        return policy.act(_obs())
+
+    assert not np.allclose(chunk(0, 1.0), chunk(1, 1.0), atol=1e-3)
+    np.testing.assert_allclose(chunk(0, 1e-6), chunk(1, 1e-6), atol=1e-4)
+    assert not np.array_equal(chunk(0, 0.5), chunk(0, 1.0))
+    for bad in ("0", "1.5", "nan"):
+        with pytest.raises(ValueError, match="noise_scale must be in \\(0, 1\\]"):
+            policy_from_spec(f"{path}?noise_scale={bad}")
 
 
 def test_cpu_policy_sets_its_thread_count(ckpt):
