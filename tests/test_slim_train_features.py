@@ -119,6 +119,21 @@ def test_pack_then_train_without_demo_files(tmp_path):
         train(type(opts)(**{**opts.__dict__, "data": str(tmp_path / "pack.npz")}))
 
 
+def test_pack_is_the_same_whatever_the_worker_count(tmp_path):
+    from slim_policy.train.pack_subset import pack
+
+    over = ("language.encoder=hash", "vision.image_size=32")
+    one = pack(str(sup.demo_dir()), tmp_path / "one.npz", config="tiny", overrides=over, max_mib=5.0)
+    two = pack(str(sup.demo_dir()), tmp_path / "two.npz", config="tiny", overrides=over, max_mib=5.0, workers=2)
+    assert one["demos"] == two["demos"] == 2
+    with np.load(tmp_path / "one.npz") as a, np.load(tmp_path / "two.npz") as b:
+        assert sorted(a.files) == sorted(b.files)
+        for key in a.files:
+            assert np.array_equal(a[key], b[key]), key
+    with pytest.raises(ValueError, match="workers must be >= 1"):
+        pack(str(sup.demo_dir()), tmp_path / "bad.npz", config="tiny", overrides=over, workers=0)
+
+
 def test_shift_augmentation_is_in_the_training_step_only(tmp_path):
     def first_loss(name, *extra):
         train(sup.options(tmp_path / name, stage=2, steps=1, extra=extra))

@@ -15,9 +15,11 @@ from __future__ import annotations
 import argparse
 import io
 import json
+import multiprocessing
 import sys
 import zlib
 from pathlib import Path
+from typing import Iterator
 
 import h5py
 import numpy as np
@@ -44,31 +46,45 @@ def _round_robin(dataset) -> list[int]:
     return order
 
 
-def _read_demo(dataset, d: int, size: int) -> dict[str, np.ndarray]:
+def _read_demo(job: tuple[str, str, int]) -> tuple[dict[str, np.ndarray], int]:
+    """(file, demo name, image size) -> the demo's arrays and its deflated size. Takes paths, not the
+    dataset, so it runs alike in this process and in a worker."""
     from slim_envs.demos.frames import FrameReader
 
-    k, name = dataset.demos[d][:2]
-    with h5py.File(dataset.files[k], "r") as f:
+    path, name, size = job
+    with h5py.File(path, "r") as f:
         g = f["data"][name]
         out = {f"frames_{v}": resize_frames(FrameReader.of(g, v).read_all(), size) for v in VIEWS}
         out["actions"] = g["actions"][()].astype(np.float32)
         out["proprio"] = g["obs/proprio"][()].astype(np.float32)
-    return out
+    # deflate, as np.savez_compressed does: the estimate of what this demo adds to the file
+    cost = sum(len(zlib.compress(a.tobytes(), 6)) for a in out.values())
+    return out, cost
+
+
+def _read_in_order(jobs: list[tuple[str, str, int]], workers: int) -> Iterator[tuple[dict[str, np.ndarray], int]]:
+    """The demos in ``jobs``' order, read by ``workers`` processes (decoding and resizing dominate a pack).
+    The pack is the same whatever the count: each demo is read alone and results arrive in order."""
+    if workers <= 1:
+        yield from map(_read_demo, jobs)
+        return
+    with multiprocessing.get_context("spawn").Pool(workers) as pool:
+        yield from pool.imap(_read_demo, jobs, chunksize=1)
 
 
 def pack(data: str, out: str | Path, config: str = "cpu", overrides: tuple[str, ...] = (),
-         max_mib: float = DEFAULT_MAX_MIB, max_demos: int | None = None, language_path: str | None = None) -> dict:
+         max_mib: float = DEFAULT_MAX_MIB, max_demos: int | None = None, language_path: str | None = None,
+         workers: int = 1) -> dict:
     cfg, _ = resolve_configs(TrainOptions(stage=1, config=config, data=data, out="", overrides=overrides))
     dataset = build_dataset(data, cfg, stage=2)
     stats = norm_stats_of(dataset)                            # over every demo of the source set
     budget = max_mib * MIB
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    order = _round_robin(dataset)[:max_demos]
+    jobs = [(str(dataset.files[dataset.demos[d][0]]), dataset.demos[d][1], cfg.vision.image_size) for d in order]
     chosen, demos, used = [], [], 0
-    for d in _round_robin(dataset):
-        if max_demos is not None and len(chosen) >= max_demos:
-            break
-        arrays = _read_demo(dataset, d, cfg.vision.image_size)
-        # deflate, as np.savez_compressed does: the estimate of what this demo adds to the file
-        cost = sum(len(zlib.compress(a.tobytes(), 6)) for a in arrays.values())
+    for d, (arrays, cost) in zip(order, _read_in_order(jobs, workers)):
         if used + cost > budget * 0.98 and chosen:
             break
         chosen.append(d)
@@ -112,11 +128,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--max-mib", type=float, default=DEFAULT_MAX_MIB)
     p.add_argument("--max-demos", type=int, default=None)
     p.add_argument("--language-path", default=None, help="local T5-small directory (paper preset)")
+    p.add_argument("--workers", type=int, default=1, help="processes that decode and resize demos (same pack)")
     args = p.parse_args(argv)
     if not args.out.endswith(".npz"):
         p.error("--out must end in .npz")
     print(json.dumps(pack(args.data, args.out, args.config, tuple(args.overrides), args.max_mib, args.max_demos,
-                          args.language_path), indent=2))
+                          args.language_path, args.workers), indent=2))
     return 0
 
 
