@@ -4,7 +4,8 @@ Registered as the ``slim`` entry point of group ``slim_envs.policies``: ``slim:S
 calls ``policy_from_spec(SPEC)``. SPEC is a checkpoint directory, its model.safetensors or a run directory
 (see slim_policy.checkpoint), optionally followed by ``?key=value&...`` with keys
 ``device`` (cpu | cuda), ``dtype`` (fp32 | bf16), ``seed`` (int), ``threads`` (int), ``noise_scale``
-(float in (0, 1]: the sampling temperature, see slim_policy.sampling.initial_noise), ``language_path``
+(float in (0, 1]: the sampling temperature, see slim_policy.sampling.initial_noise), ``flow_steps`` (int:
+Euler steps per chunk instead of the checkpoint's ``num_flow_steps``), ``language_path``
 (T5-small dir) and ``lang_cache`` (on-disk embedding cache dir), e.g. ``slim:runs/a?device=cuda&dtype=bf16``.
 
 Each episode is reproducible on its own: ``reset`` reseeds the sampling noise generator, so a trial's
@@ -30,8 +31,8 @@ from slim_policy.sampling import predict_chunk
 
 VIEWS = ("workspace_rgb", "wrist_rgb")   # the order the model was trained on
 DTYPES = {"fp32": torch.float32, "bf16": torch.bfloat16}
-SPEC_KEYS = ("device", "dtype", "seed", "language_path", "lang_cache", "threads", "noise_scale")
-INT_SPEC_KEYS = ("seed", "threads")
+SPEC_KEYS = ("device", "dtype", "seed", "language_path", "lang_cache", "threads", "noise_scale", "flow_steps")
+INT_SPEC_KEYS = ("seed", "threads", "flow_steps")
 FLOAT_SPEC_KEYS = ("noise_scale",)
 # CPU inference threads. One call of the tiny preset is a few small matmuls: on the 2-core dev machine it
 # took 16.8 ms with 1 torch thread and 163 ms with 2 (OpenMP hand-off costs more than the work), and
@@ -63,10 +64,13 @@ def _view(observation: Mapping[str, Any], key: str) -> np.ndarray:
 
 class SlimPolicy(Policy):
     def __init__(self, model: SlimModel, stats: NormStats, language: LanguageCache,
-                 device: str = "cpu", seed: int = 0, source: str | None = None, noise_scale: float = 1.0):
+                 device: str = "cpu", seed: int = 0, source: str | None = None, noise_scale: float = 1.0,
+                 flow_steps: int | None = None):
         cfg = model.cfg
         if not (0.0 < noise_scale <= 1.0):       # also refuses NaN
             raise ValueError(f"noise_scale must be in (0, 1], got {noise_scale}")
+        if flow_steps is not None and flow_steps < 1:
+            raise ValueError(f"flow_steps must be >= 1, got {flow_steps}")
         if cfg.action_dim != ACTION_DIM or cfg.proprio_dim != PROPRIO_DIM or cfg.vision.num_views != len(VIEWS):
             raise ValueError(f"checkpoint expects action_dim {cfg.action_dim}, proprio_dim {cfg.proprio_dim}, "
                              f"{cfg.vision.num_views} views; the benchmark has {ACTION_DIM}, {PROPRIO_DIM}, "
@@ -75,13 +79,15 @@ class SlimPolicy(Policy):
             raise ValueError(f"action normaliser has {stats.action.dim} dims, expected {ACTION_DIM}")
         self.model, self.stats, self.language = model.eval(), stats, language
         self.device, self.seed, self.source, self.noise_scale = device, seed, source, float(noise_scale)
+        self.flow_steps = flow_steps or cfg.num_flow_steps
         self.generator = torch.Generator(device=device).manual_seed(seed)
         self._instruction: str | None = None
 
     @classmethod
     def load(cls, spec: str | Path, device: str | None = None, dtype: str = "fp32", seed: int = 0,
              language_path: str | None = None, lang_cache: str | None = None,
-             threads: int = DEFAULT_CPU_THREADS, noise_scale: float = 1.0) -> "SlimPolicy":
+             threads: int = DEFAULT_CPU_THREADS, noise_scale: float = 1.0,
+             flow_steps: int | None = None) -> "SlimPolicy":
         device = check_device(device or default_device())
         if threads < 1:
             raise ValueError(f"threads must be >= 1, got {threads}")
@@ -92,14 +98,15 @@ class SlimPolicy(Policy):
         model, stats, directory = load_checkpoint(spec, device=device, dtype=DTYPES[dtype])
         encoder = build_encoder(model.cfg.language, path=language_path, device="cpu")
         language = LanguageCache(encoder, model.cfg.language.max_tokens, cache_dir=lang_cache)
-        return cls(model, stats, language, device=device, seed=seed, source=str(directory), noise_scale=noise_scale)
+        return cls(model, stats, language, device=device, seed=seed, source=str(directory), noise_scale=noise_scale,
+                   flow_steps=flow_steps)
 
     def metadata(self) -> dict[str, Any]:
         meta = super().metadata()
         meta.update({"name": "slim", "preset": self.model.cfg.name, "checkpoint": self.source,
                      "weights_sha256": _weights_sha256(self.source),
                      "parameters": sum(p.numel() for p in self.model.parameters()),
-                     "horizon": self.model.cfg.horizon, "flow_steps": self.model.cfg.num_flow_steps,
+                     "horizon": self.model.cfg.horizon, "flow_steps": self.flow_steps,
                      "language_encoder": self.model.cfg.language.encoder, "device": self.device,
                      "dtype": str(next(self.model.parameters()).dtype).removeprefix("torch."),
                      "seed": self.seed, "noise_scale": self.noise_scale})
@@ -123,7 +130,7 @@ class SlimPolicy(Policy):
         lang, lang_mask = self.language.batch([str(instruction)], self.device)          # (1, L, Dl), (1, L)
         chunk = predict_chunk(self.model, torch.from_numpy(views).to(self.device),
                               torch.from_numpy(proprio)[None].to(self.device), lang, lang_mask,
-                              self.generator, self.noise_scale)                         # (1, H, A)
+                              self.generator, self.noise_scale, self.flow_steps)        # (1, H, A)
         actions = self.stats.action.unnormalize(chunk[0].float().cpu().numpy())         # (H, A)
         return np.clip(actions, -1.0, 1.0).astype(np.float32)
 

@@ -27,8 +27,9 @@ def initial_noise(model: SlimModel, batch: int, generator: torch.Generator | Non
 def sample_actions(model: SlimModel, latent: torch.Tensor, proprio: torch.Tensor, lang: torch.Tensor,
                    lang_mask: torch.Tensor, generator: torch.Generator | None = None,
                    noise: torch.Tensor | None = None, cached: bool = True,
-                   noise_scale: float = 1.0) -> torch.Tensor:
-    """Z_t (B, Nc, Dv), proprio (B, P), language (B, L, Dl) + mask -> normalised chunk (B, H, A)."""
+                   noise_scale: float = 1.0, flow_steps: int | None = None) -> torch.Tensor:
+    """Z_t (B, Nc, Dv), proprio (B, P), language (B, L, Dl) + mask -> normalised chunk (B, H, A).
+    ``flow_steps`` overrides the config's ``num_flow_steps`` (a finer integration of the same flow)."""
     if noise is None:
         noise = initial_noise(model, latent.shape[0], generator, latent.device, noise_scale)
     if cached:
@@ -40,16 +41,16 @@ def sample_actions(model: SlimModel, latent: torch.Tensor, proprio: torch.Tensor
         def velocity(x: torch.Tensor, tau: torch.Tensor) -> torch.Tensor:
             _, act_out = model("policy", latent, proprio, x, tau, lang, lang_mask)
             return model.velocity(act_out).float()
-    return euler_integrate(velocity, noise, model.cfg.num_flow_steps)
+    return euler_integrate(velocity, noise, flow_steps or model.cfg.num_flow_steps)
 
 
 @torch.no_grad()
 def predict_chunk(model: SlimModel, views: torch.Tensor, proprio: torch.Tensor, lang: torch.Tensor,
                   lang_mask: torch.Tensor, generator: torch.Generator | None = None,
-                  noise_scale: float = 1.0) -> torch.Tensor:
+                  noise_scale: float = 1.0, flow_steps: int | None = None) -> torch.Tensor:
     """uint8 views (B, V, H, W, 3) -> normalised chunk (B, H, A): encoder + cached sampling."""
     dtype = next(model.parameters()).dtype
     images = preprocess(views, model.cfg.vision.image_size).to(dtype)                   # (B, V, 3, S, S)
     latent = model.encode_views(images)                                                 # (B, Nc, Dv)
     return sample_actions(model, latent, proprio.to(dtype), lang.to(dtype), lang_mask, generator,
-                          noise_scale=noise_scale)
+                          noise_scale=noise_scale, flow_steps=flow_steps)

@@ -118,6 +118,19 @@ def test_spec_options():
         parse_spec("runs/a?noise_scale=low")
 
 
+def test_flow_steps_override_the_checkpoints_integration(ckpt):
+    _, path, model = ckpt
+    default = policy_from_spec(str(path))
+    assert default.metadata()["flow_steps"] == model.cfg.num_flow_steps
+    finer = policy_from_spec(f"{path}?flow_steps={model.cfg.num_flow_steps * 3}")
+    assert finer.metadata()["flow_steps"] == model.cfg.num_flow_steps * 3
+    default.reset("put the carrot in the bowl")
+    finer.reset("put the carrot in the bowl")
+    assert not np.array_equal(default.act(_obs()), finer.act(_obs()))   # same noise, another integration
+    with pytest.raises(ValueError, match="flow_steps must be >= 1"):
+        policy_from_spec(f"{path}?flow_steps=0")
+
+
 def test_noise_scale_is_a_sampling_temperature(ckpt):
     """Near 0 every seed starts the flow at the same point, so the chunk no longer depends on the seed; at 1
     it does. Out-of-range scales (and NaN) are refused when the policy is built."""
