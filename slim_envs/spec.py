@@ -57,3 +57,18 @@ ACTION_LAYOUT = (
     ("ee_drot", 3, 6),          # axis-angle x, y, z in the world frame
     ("gripper", 6, 7),          # -1 open ... +1 closed
 )
+
+_AXES = {3: ("x", "y", "z"), 4: ("w", "x", "y", "z")}
+
+
+def component_names(layout) -> list[str]:
+    """``(name, start, stop)`` entries -> one name per component: ee_pos.x, ee_quat.w, arm_qpos.0, gripper."""
+    names = []
+    for name, start, stop in layout:
+        n = stop - start
+        if n == 1:
+            names.append(name)
+        else:
+            suffixes = _AXES.get(n) if not name.endswith("qpos") else None
+            names += [f"{name}.{s}" for s in (suffixes or range(n))]
+    return names

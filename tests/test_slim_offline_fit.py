@@ -3,12 +3,14 @@ import json
 import math
 
 import pytest
+import torch
 
 import test_slim_train_support as sup
 from slim_policy.cli import main
 from slim_policy.testing import torch_threads
 from slim_policy.train.loop import train
-from slim_policy.train.offline_fit import CONTROLS, format_fit, offline_fit
+from slim_policy.checkpoint import load_checkpoint
+from slim_policy.train.offline_fit import ACTION_NAMES, CONTROLS, format_fit, offline_fit
 
 
 @pytest.fixture(autouse=True)
@@ -29,7 +31,8 @@ def test_fit_reports_every_dimension_and_control_reproducibly(checkpoint):
     a = offline_fit(str(checkpoint), str(sup.demo_dir()), windows=8, batch=4, seed=3)
     b = offline_fit(str(checkpoint), str(sup.demo_dir()), windows=8, batch=4, seed=3)
     assert a == b                                               # seeded windows and sampling noise
-    assert tuple(a["nmse"]) == CONTROLS and len(a["dimensions"]) == 7
+    assert tuple(a["nmse"]) == CONTROLS and a["dimensions"] == list(ACTION_NAMES)
+    assert a["dimensions"][:3] == ["ee_dpos.x", "ee_dpos.y", "ee_dpos.z"] and a["dimensions"][-1] == "gripper"
     for row in a["nmse"].values():
         assert len(row) == 7 and all(math.isfinite(v) and v >= 0 for v in row)
     # The controls change the input only: the shuffled views move the sampled chunks.
@@ -37,6 +40,17 @@ def test_fit_reports_every_dimension_and_control_reproducibly(checkpoint):
     assert offline_fit(str(checkpoint), str(sup.demo_dir()), windows=8, batch=4, seed=4) != a
     text = format_fit(a)
     assert "images shuffled" in text and "gripper" in text
+
+
+def test_shuffling_encoded_views_is_encoding_shuffled_views(checkpoint):
+    """The images-shuffled control permutes the encoded views of the batch; that is only the same as
+    encoding permuted views because the encoder treats every sample alone (GroupNorm, no batch statistics)."""
+    model, _, _ = load_checkpoint(str(checkpoint))
+    cfg = model.cfg.vision
+    images = torch.rand(4, cfg.num_views, 3, cfg.image_size, cfg.image_size, generator=torch.Generator().manual_seed(0))
+    perm = torch.tensor([2, 0, 3, 1])
+    with torch.no_grad():
+        torch.testing.assert_close(model.encode_views(images[perm]), model.encode_views(images)[perm])
 
 
 def test_fit_cli_prints_json_and_refuses_a_batch_of_one(checkpoint, capsys):

@@ -18,14 +18,15 @@ import json
 import numpy as np
 import torch
 
+from slim_envs.spec import ACTION_LAYOUT, component_names
 from slim_policy.checkpoint import load_checkpoint
 from slim_policy.language import LanguageCache
-from slim_policy.sampling import predict_chunk
+from slim_policy.sampling import sample_actions
 from slim_policy.train.data import Collate, build_dataset, language_encoder_for
+from slim_policy.vision import preprocess
 
 CONTROLS = ("real", "images shuffled", "proprio shuffled")
-# slim_envs.spec.ACTION_LAYOUT per dimension: end-effector delta position, axis-angle rotation, gripper.
-ACTION_NAMES = ("x", "y", "z", "rx", "ry", "rz", "gripper")
+ACTION_NAMES = tuple(component_names(ACTION_LAYOUT))   # ee_dpos.x ... ee_drot.z, gripper
 
 
 def _permutation(n: int, seed: int) -> torch.Tensor:
@@ -54,11 +55,13 @@ def offline_fit(checkpoint: str, data: str, windows: int = 512, batch: int = 64,
         lang, lang_mask = language.batch(c.instructions, torch.device("cpu"))
         mask = c.action_mask[..., None].float()                                          # (B, H, 1)
         perm = _permutation(n, seed + start)
-        inputs = {"real": (c.images, c.proprio), "images shuffled": (c.images[perm], c.proprio),
-                  "proprio shuffled": (c.images, c.proprio[perm])}
+        # The views are encoded once: shuffling encoded views equals encoding shuffled views (per-sample encoder).
+        latent = model.encode_views(preprocess(c.images, cfg.vision.image_size))            # (B, Nc, Dv)
+        inputs = {"real": (latent, c.proprio), "images shuffled": (latent[perm], c.proprio),
+                  "proprio shuffled": (latent, c.proprio[perm])}
         for name, (views, proprio) in inputs.items():
             # The same sampling noise for every control, so only the shuffled input differs.
-            pred = predict_chunk(model, views, proprio, lang, lang_mask, torch.Generator().manual_seed(seed + start))
+            pred = sample_actions(model, views, proprio, lang, lang_mask, torch.Generator().manual_seed(seed + start))
             sq[name] += (((pred - c.actions) ** 2) * mask).sum((0, 1))
         actions.append(c.actions * mask)
         masks.append(mask)
@@ -75,9 +78,9 @@ def format_fit(result: dict) -> str:
     names = result["dimensions"]
     lines = [f"offline fit of {result['checkpoint']} on {result['windows']} windows of {result['data']} "
              f"(seed {result['seed']}): sampled-chunk MSE / variance per dimension (1 = the mean's error)",
-             f"{'':18}" + "".join(f"{n:>8}" for n in names)]
+             f"{'':18}" + "".join(f"{n:>10}" for n in names)]
     for control, row in result["nmse"].items():
-        lines.append(f"{control:18}" + "".join(f"{v:8.3f}" for v in row))
+        lines.append(f"{control:18}" + "".join(f"{v:10.3f}" for v in row))
     return "\n".join(lines)
 
 

@@ -29,7 +29,7 @@ import pyarrow.parquet as pq
 from slim_envs.demos.export import lerobot_stats as lstats
 from slim_envs.demos.export import video
 from slim_envs.demos.export.source import SourceDemo, SourceFile, iter_demos
-from slim_envs.spec import ACTION_LAYOUT, CONTROL_HZ, PROPRIO_LAYOUT
+from slim_envs.spec import ACTION_LAYOUT, CONTROL_HZ, PROPRIO_LAYOUT, component_names
 
 CODEBASE_VERSION = "v3.0"
 FPS = CONTROL_HZ                 # one row per control step
@@ -46,20 +46,6 @@ STATE_KEY, ACTION_KEY = "observation.state", "action"
 VIDEO_KEYS = {"workspace_rgb": "observation.images.workspace", "wrist_rgb": "observation.images.wrist"}
 ORIENTATION = "upright: row 0 of every frame is the top of the picture (no flip needed)"
 SUCCESS_SCORE = 1.0
-_AXES = {3: ("x", "y", "z"), 4: ("w", "x", "y", "z")}
-
-
-def component_names(layout) -> list[str]:
-    """``(name, start, stop)`` entries -> one name per component: ee_pos.x, ee_quat.w, arm_qpos.0, gripper."""
-    names = []
-    for name, start, stop in layout:
-        n = stop - start
-        if n == 1:
-            names.append(name)
-        else:
-            suffixes = _AXES.get(n) if not name.endswith("qpos") else None
-            names += [f"{name}.{s}" for s in (suffixes or range(n))]
-    return names
 
 
 def features(image_size: int) -> dict:
