@@ -211,6 +211,17 @@ def get_config(name: str) -> SlimConfig:
         raise ValueError(f"unknown SLIM preset {name!r}; valid presets: {', '.join(_PRESETS)}") from None
 
 
+# Fields that only change how a trained model is sampled, never its weights or its training: a Stage-2 run
+# may start (--init) from a checkpoint whose value differs, and the run's own value is what it saves.
+INFERENCE_ONLY_FIELDS = ("num_flow_steps",)
+
+
+def same_weights_config(a: SlimConfig, b: SlimConfig) -> bool:
+    """Whether weights trained under ``a`` are weights of ``b`` (every field but the inference-only ones)."""
+    keep = {name: getattr(a, name) for name in INFERENCE_ONLY_FIELDS}
+    return dataclasses.replace(b, **keep) == a
+
+
 def config_to_dict(config: SlimConfig) -> dict[str, Any]:
     return dataclasses.asdict(config)
 

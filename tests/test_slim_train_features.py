@@ -119,6 +119,18 @@ def test_pack_then_train_without_demo_files(tmp_path):
         train(type(opts)(**{**opts.__dict__, "data": str(tmp_path / "pack.npz")}))
 
 
+def test_init_ignores_inference_only_fields_and_refuses_the_rest(tmp_path):
+    train(sup.options(tmp_path / "s1", stage=1, steps=1))
+    # Another Euler step count samples the same weights differently: Stage 2 may start from them.
+    out = train(sup.options(tmp_path / "s2", stage=2, steps=1, init=str(tmp_path / "s1"),
+                            extra=("num_flow_steps=7",)))
+    assert out["step"] == 1
+    saved = json.loads((next((tmp_path / "s2" / "checkpoints").iterdir()) / "config.json").read_text())
+    assert saved["config"]["num_flow_steps"] == 7                         # the run's own value is what it saves
+    with pytest.raises(ValueError, match=r"another model config \(differs in: horizon\)"):
+        train(sup.options(tmp_path / "bad", stage=2, steps=1, init=str(tmp_path / "s1"), extra=("horizon=6",)))
+
+
 def test_pack_is_the_same_whatever_the_worker_count(tmp_path):
     from slim_policy.train.pack_subset import pack
 

@@ -33,7 +33,7 @@ from tqdm import tqdm
 
 from slim_envs.progress import progress_bar
 from slim_policy.checkpoint import read_config, read_stats, resolve_checkpoint
-from slim_policy.config import SlimConfig, config_to_dict
+from slim_policy.config import SlimConfig, config_to_dict, same_weights_config
 from slim_policy.ema import EmaEncoder
 from slim_policy.flow import sample_tau
 from slim_policy.language import LanguageCache
@@ -121,10 +121,11 @@ def flow_draws(cfg: SlimConfig, seed: int, step: int, global_batch: int, lo: int
 
 
 def check_init(init: str, cfg: SlimConfig) -> Path:
-    """The checkpoint directory ``--init`` names (a run dir means its newest); its model config must be ours."""
+    """The checkpoint directory ``--init`` names (a run dir means its newest); its model config must be ours
+    except for the inference-only fields (slim_policy.config.INFERENCE_ONLY_FIELDS)."""
     directory = resolve_checkpoint(init)
     theirs = read_config(directory)
-    if theirs != cfg:
+    if not same_weights_config(theirs, cfg):
         ours, other = config_to_dict(cfg), config_to_dict(theirs)
         diff = sorted(k for k in ours if ours[k] != other[k])
         raise ValueError(f"--init {directory} was trained with another model config (differs in: {', '.join(diff)})")
