@@ -197,6 +197,9 @@ CPU = _register(SlimConfig(
     num_action_registers=2,
     max_obs_positions=1 + 2 * 2 * 17,             # state + 2 views x (4 x 4 cells + keypoints), now and future
     head_hidden=256,
+    # 10 Euler steps, not 4: on the val split (80 episodes, nominal) slim-cpu-kp's weights scored 15.0 with 10
+    # and 5.6 with 4 (12 trials better, none worse, sign-flip p 0.001); a chunk then costs ~42 ms, not ~24.
+    num_flow_steps=10,
 ))
 
 
