@@ -32,8 +32,9 @@ from slim_policy.sampling import predict_chunk
 VIEWS = ("workspace_rgb", "wrist_rgb")   # the order the model was trained on
 DTYPES = {"fp32": torch.float32, "bf16": torch.bfloat16}
 SPEC_KEYS = ("device", "dtype", "seed", "language_path", "lang_cache", "threads", "noise_scale", "flow_steps")
-INT_SPEC_KEYS = ("seed", "threads", "flow_steps")
-FLOAT_SPEC_KEYS = ("noise_scale",)
+# Options that are numbers: their type and how an error names it (the rest stay strings).
+NUMBER_SPEC_KEYS = {"seed": (int, "an integer"), "threads": (int, "an integer"), "flow_steps": (int, "an integer"),
+                    "noise_scale": (float, "a number")}
 # CPU inference threads. One call of the tiny preset is a few small matmuls: on the 2-core dev machine it
 # took 16.8 ms with 1 torch thread and 163 ms with 2 (OpenMP hand-off costs more than the work), and
 # ~1.1 s with two evaluation workers of 2 threads each. Each evaluation worker is its own process.
@@ -143,16 +144,12 @@ def parse_spec(spec: str) -> tuple[str, dict[str, Any]]:
     for key, value in parse_qsl(query, keep_blank_values=True, strict_parsing=bool(query)):
         if key not in SPEC_KEYS:
             raise ValueError(f"unknown slim: option {key!r}; valid: {', '.join(SPEC_KEYS)}")
-        if key in INT_SPEC_KEYS:
+        if key in NUMBER_SPEC_KEYS:
+            kind, word = NUMBER_SPEC_KEYS[key]
             try:
-                value = int(value)
+                value = kind(value)
             except ValueError:
-                raise ValueError(f"slim: option {key} must be an integer, got {value!r}") from None
-        if key in FLOAT_SPEC_KEYS:
-            try:
-                value = float(value)
-            except ValueError:
-                raise ValueError(f"slim: option {key} must be a number, got {value!r}") from None
+                raise ValueError(f"slim: option {key} must be {word}, got {value!r}") from None
         options[key] = value
     return path, options
 

@@ -19,8 +19,8 @@ def initial_noise(model: SlimModel, batch: int, generator: torch.Generator | Non
     starts the flow nearer the middle of the noise distribution (a sampling temperature): the samples move
     toward the conditional mode, trading diversity for precision; 1.0 is the trained distribution."""
     cfg = model.cfg
-    noise = torch.randn(batch, cfg.horizon, cfg.action_dim, generator=generator, device=device)   # (B, H, A)
-    return noise if scale == 1.0 else noise * scale
+    # x * 1.0 is exact, so the default draws the same bits as before the scale existed
+    return scale * torch.randn(batch, cfg.horizon, cfg.action_dim, generator=generator, device=device)  # (B, H, A)
 
 
 @torch.no_grad()
@@ -45,12 +45,18 @@ def sample_actions(model: SlimModel, latent: torch.Tensor, proprio: torch.Tensor
 
 
 @torch.no_grad()
+def encode_observation_views(model: SlimModel, views: torch.Tensor) -> torch.Tensor:
+    """uint8 views (B, V, H, W, 3) -> Z_t (B, Nc, Dv), in the model's dtype."""
+    dtype = next(model.parameters()).dtype
+    return model.encode_views(preprocess(views, model.cfg.vision.image_size).to(dtype))
+
+
+@torch.no_grad()
 def predict_chunk(model: SlimModel, views: torch.Tensor, proprio: torch.Tensor, lang: torch.Tensor,
                   lang_mask: torch.Tensor, generator: torch.Generator | None = None,
                   noise_scale: float = 1.0, flow_steps: int | None = None) -> torch.Tensor:
     """uint8 views (B, V, H, W, 3) -> normalised chunk (B, H, A): encoder + cached sampling."""
     dtype = next(model.parameters()).dtype
-    images = preprocess(views, model.cfg.vision.image_size).to(dtype)                   # (B, V, 3, S, S)
-    latent = model.encode_views(images)                                                 # (B, Nc, Dv)
+    latent = encode_observation_views(model, views)                                     # (B, Nc, Dv)
     return sample_actions(model, latent, proprio.to(dtype), lang.to(dtype), lang_mask, generator,
                           noise_scale=noise_scale, flow_steps=flow_steps)

@@ -6,10 +6,10 @@ import pytest
 import torch
 
 import test_slim_train_support as sup
+from slim_policy.checkpoint import load_checkpoint
 from slim_policy.cli import main
 from slim_policy.testing import torch_threads
 from slim_policy.train.loop import train
-from slim_policy.checkpoint import load_checkpoint
 from slim_policy.train.offline_fit import ACTION_NAMES, CONTROLS, format_fit, offline_fit
 
 

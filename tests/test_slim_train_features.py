@@ -129,9 +129,13 @@ def test_init_ignores_inference_only_fields_and_refuses_the_rest(tmp_path):
     assert saved["config"]["num_flow_steps"] == 7                         # the run's own value is what it saves
     with pytest.raises(ValueError, match=r"another model config \(differs in: horizon\)"):
         train(sup.options(tmp_path / "bad", stage=2, steps=1, init=str(tmp_path / "s1"), extra=("horizon=6",)))
+    with pytest.raises(ValueError, match=r"another model config \(differs in: horizon\)"):   # not num_flow_steps
+        train(sup.options(tmp_path / "bad2", stage=2, steps=1, init=str(tmp_path / "s1"),
+                          extra=("horizon=6", "num_flow_steps=7")))
 
 
 def test_pack_is_the_same_whatever_the_worker_count(tmp_path):
+    from slim_policy.train.pack_subset import main as pack_main
     from slim_policy.train.pack_subset import pack
 
     over = ("language.encoder=hash", "vision.image_size=32")
@@ -144,6 +148,9 @@ def test_pack_is_the_same_whatever_the_worker_count(tmp_path):
             assert np.array_equal(a[key], b[key]), key
     with pytest.raises(ValueError, match="workers must be >= 1"):
         pack(str(sup.demo_dir()), tmp_path / "bad.npz", config="tiny", overrides=over, workers=0)
+    with pytest.raises(SystemExit) as exit_info:                 # the CLI refuses it before reading anything
+        pack_main(["--data", str(sup.demo_dir()), "--out", str(tmp_path / "bad.npz"), "--workers", "0"])
+    assert exit_info.value.code == 2 and not (tmp_path / "bad.npz").exists()
 
 
 def test_shift_augmentation_is_in_the_training_step_only(tmp_path):

@@ -33,7 +33,7 @@ from tqdm import tqdm
 
 from slim_envs.progress import progress_bar
 from slim_policy.checkpoint import read_config, read_stats, resolve_checkpoint
-from slim_policy.config import SlimConfig, config_to_dict, same_weights_config
+from slim_policy.config import INFERENCE_ONLY_FIELDS, SlimConfig, config_to_dict, same_weights_config
 from slim_policy.ema import EmaEncoder
 from slim_policy.flow import sample_tau
 from slim_policy.language import LanguageCache
@@ -127,7 +127,7 @@ def check_init(init: str, cfg: SlimConfig) -> Path:
     theirs = read_config(directory)
     if not same_weights_config(theirs, cfg):
         ours, other = config_to_dict(cfg), config_to_dict(theirs)
-        diff = sorted(k for k in ours if ours[k] != other[k])
+        diff = sorted(k for k in ours if ours[k] != other[k] and k not in INFERENCE_ONLY_FIELDS)
         raise ValueError(f"--init {directory} was trained with another model config (differs in: {', '.join(diff)})")
     return directory
 

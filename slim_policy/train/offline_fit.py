@@ -21,9 +21,8 @@ import torch
 from slim_envs.spec import ACTION_LAYOUT, component_names
 from slim_policy.checkpoint import load_checkpoint
 from slim_policy.language import LanguageCache
-from slim_policy.sampling import sample_actions
+from slim_policy.sampling import encode_observation_views, sample_actions
 from slim_policy.train.data import Collate, build_dataset, language_encoder_for
-from slim_policy.vision import preprocess
 
 CONTROLS = ("real", "images shuffled", "proprio shuffled")
 ACTION_NAMES = tuple(component_names(ACTION_LAYOUT))   # ee_dpos.x ... ee_drot.z, gripper
@@ -56,7 +55,7 @@ def offline_fit(checkpoint: str, data: str, windows: int = 512, batch: int = 64,
         mask = c.action_mask[..., None].float()                                          # (B, H, 1)
         perm = _permutation(n, seed + start)
         # The views are encoded once: shuffling encoded views equals encoding shuffled views (per-sample encoder).
-        latent = model.encode_views(preprocess(c.images, cfg.vision.image_size))            # (B, Nc, Dv)
+        latent = encode_observation_views(model, c.images)                               # (B, Nc, Dv)
         inputs = {"real": (latent, c.proprio), "images shuffled": (latent[perm], c.proprio),
                   "proprio shuffled": (latent, c.proprio[perm])}
         for name, (views, proprio) in inputs.items():

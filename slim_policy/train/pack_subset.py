@@ -24,6 +24,7 @@ from typing import Iterator
 import h5py
 import numpy as np
 
+from slim_envs.cli_args import int_at_least
 from slim_policy.adapter import VIEWS
 from slim_policy.language import LanguageCache, build_encoder
 from slim_policy.packed_dataset import PACK_FORMAT
@@ -128,7 +129,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--max-mib", type=float, default=DEFAULT_MAX_MIB)
     p.add_argument("--max-demos", type=int, default=None)
     p.add_argument("--language-path", default=None, help="local T5-small directory (paper preset)")
-    p.add_argument("--workers", type=int, default=1, help="processes that decode and resize demos (same pack)")
+    p.add_argument("--workers", type=int_at_least(1), default=1,
+                   help="processes that decode and resize demos (same pack)")
     args = p.parse_args(argv)
     if not args.out.endswith(".npz"):
         p.error("--out must end in .npz")
