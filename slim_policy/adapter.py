@@ -5,7 +5,9 @@ calls ``policy_from_spec(SPEC)``. SPEC is a checkpoint directory, its model.safe
 (see slim_policy.checkpoint), optionally followed by ``?key=value&...`` with keys
 ``device`` (cpu | cuda), ``dtype`` (fp32 | bf16), ``seed`` (int), ``threads`` (int), ``noise_scale``
 (float in (0, 1]: the sampling temperature, see slim_policy.sampling.initial_noise), ``flow_steps`` (int:
-Euler steps per chunk instead of the checkpoint's ``num_flow_steps``), ``language_path``
+steps per chunk instead of the checkpoint's ``num_flow_steps``), ``integrator`` (euler | midpoint, see
+slim_policy.flow.INTEGRATORS; midpoint makes two velocity calls a step), ``gripper`` (continuous | binary:
+binary sends the sign of the predicted closure, fully open or fully closed), ``language_path``
 (T5-small dir) and ``lang_cache`` (on-disk embedding cache dir), e.g. ``slim:runs/a?device=cuda&dtype=bf16``.
 
 Each episode is reproducible on its own: ``reset`` reseeds the sampling noise generator, so a trial's
@@ -13,7 +15,6 @@ actions do not depend on which episodes ran before it.
 """
 from __future__ import annotations
 
-import hashlib
 from pathlib import Path
 from typing import Any, Mapping
 from urllib.parse import parse_qsl
@@ -22,8 +23,9 @@ import numpy as np
 import torch
 
 from slim_envs.policies.base import Policy
-from slim_envs.spec import ACTION_DIM, IMAGE_SIZE, PROPRIO_DIM
-from slim_policy.checkpoint import WEIGHTS, load_checkpoint
+from slim_envs.spec import ACTION_DIM, ACTION_LAYOUT, IMAGE_SIZE, PROPRIO_DIM
+from slim_policy.checkpoint import load_checkpoint, weights_sha256
+from slim_policy.flow import INTEGRATORS
 from slim_policy.language import LanguageCache, build_encoder
 from slim_policy.model import SlimModel
 from slim_policy.normalize import NormStats
@@ -31,7 +33,10 @@ from slim_policy.sampling import predict_chunk
 
 VIEWS = ("workspace_rgb", "wrist_rgb")   # the order the model was trained on
 DTYPES = {"fp32": torch.float32, "bf16": torch.bfloat16}
-SPEC_KEYS = ("device", "dtype", "seed", "language_path", "lang_cache", "threads", "noise_scale", "flow_steps")
+SPEC_KEYS = ("device", "dtype", "seed", "language_path", "lang_cache", "threads", "noise_scale", "flow_steps",
+             "integrator", "gripper")
+GRIPPER_MODES = ("continuous", "binary")
+GRIPPER = next(slice(start, stop) for name, start, stop in ACTION_LAYOUT if name == "gripper")
 # Options that are numbers: their type and how an error names it (the rest stay strings).
 NUMBER_SPEC_KEYS = {"seed": (int, "an integer"), "threads": (int, "an integer"), "flow_steps": (int, "an integer"),
                     "noise_scale": (float, "a number")}
@@ -66,8 +71,12 @@ def _view(observation: Mapping[str, Any], key: str) -> np.ndarray:
 class SlimPolicy(Policy):
     def __init__(self, model: SlimModel, stats: NormStats, language: LanguageCache,
                  device: str = "cpu", seed: int = 0, source: str | None = None, noise_scale: float = 1.0,
-                 flow_steps: int | None = None):
+                 flow_steps: int | None = None, integrator: str = "euler", gripper: str = "continuous"):
         cfg = model.cfg
+        if gripper not in GRIPPER_MODES:
+            raise ValueError(f"unknown gripper mode {gripper!r}; valid: {', '.join(GRIPPER_MODES)}")
+        if integrator not in INTEGRATORS:
+            raise ValueError(f"unknown integrator {integrator!r}; valid: {', '.join(INTEGRATORS)}")
         if not (0.0 < noise_scale <= 1.0):       # also refuses NaN
             raise ValueError(f"noise_scale must be in (0, 1], got {noise_scale}")
         if flow_steps is not None and flow_steps < 1:
@@ -80,7 +89,8 @@ class SlimPolicy(Policy):
             raise ValueError(f"action normaliser has {stats.action.dim} dims, expected {ACTION_DIM}")
         self.model, self.stats, self.language = model.eval(), stats, language
         self.device, self.seed, self.source, self.noise_scale = device, seed, source, float(noise_scale)
-        self.flow_steps = flow_steps or cfg.num_flow_steps
+        self.flow_steps, self.integrator = flow_steps or cfg.num_flow_steps, integrator
+        self.gripper = gripper
         self.generator = torch.Generator(device=device).manual_seed(seed)
         self._instruction: str | None = None
 
@@ -88,7 +98,8 @@ class SlimPolicy(Policy):
     def load(cls, spec: str | Path, device: str | None = None, dtype: str = "fp32", seed: int = 0,
              language_path: str | None = None, lang_cache: str | None = None,
              threads: int = DEFAULT_CPU_THREADS, noise_scale: float = 1.0,
-             flow_steps: int | None = None) -> "SlimPolicy":
+             flow_steps: int | None = None, integrator: str = "euler",
+             gripper: str = "continuous") -> "SlimPolicy":
         device = check_device(device or default_device())
         if threads < 1:
             raise ValueError(f"threads must be >= 1, got {threads}")
@@ -100,14 +111,15 @@ class SlimPolicy(Policy):
         encoder = build_encoder(model.cfg.language, path=language_path, device="cpu")
         language = LanguageCache(encoder, model.cfg.language.max_tokens, cache_dir=lang_cache)
         return cls(model, stats, language, device=device, seed=seed, source=str(directory), noise_scale=noise_scale,
-                   flow_steps=flow_steps)
+                   flow_steps=flow_steps, integrator=integrator, gripper=gripper)
 
     def metadata(self) -> dict[str, Any]:
         meta = super().metadata()
         meta.update({"name": "slim", "preset": self.model.cfg.name, "checkpoint": self.source,
-                     "weights_sha256": _weights_sha256(self.source),
+                     "weights_sha256": weights_sha256(self.source),
                      "parameters": sum(p.numel() for p in self.model.parameters()),
                      "horizon": self.model.cfg.horizon, "flow_steps": self.flow_steps,
+                     "integrator": self.integrator, "gripper": self.gripper,
                      "language_encoder": self.model.cfg.language.encoder, "device": self.device,
                      "dtype": str(next(self.model.parameters()).dtype).removeprefix("torch."),
                      "seed": self.seed, "noise_scale": self.noise_scale})
@@ -131,8 +143,10 @@ class SlimPolicy(Policy):
         lang, lang_mask = self.language.batch([str(instruction)], self.device)          # (1, L, Dl), (1, L)
         chunk = predict_chunk(self.model, torch.from_numpy(views).to(self.device),
                               torch.from_numpy(proprio)[None].to(self.device), lang, lang_mask,
-                              self.generator, self.noise_scale, self.flow_steps)        # (1, H, A)
+                              self.generator, self.noise_scale, self.flow_steps, self.integrator)   # (1, H, A)
         actions = self.stats.action.unnormalize(chunk[0].float().cpu().numpy())         # (H, A)
+        if self.gripper == "binary":      # >= 0 closes: the demos' closure is +-1 except while releasing
+            actions[:, GRIPPER] = np.where(actions[:, GRIPPER] >= 0.0, 1.0, -1.0)
         return np.clip(actions, -1.0, 1.0).astype(np.float32)
 
 
@@ -152,18 +166,6 @@ def parse_spec(spec: str) -> tuple[str, dict[str, Any]]:
                 raise ValueError(f"slim: option {key} must be {word}, got {value!r}") from None
         options[key] = value
     return path, options
-
-
-def _weights_sha256(directory: str) -> str | None:
-    """sha256 of the checkpoint's model.safetensors (what a results file can be traced back to)."""
-    path = Path(directory) / WEIGHTS
-    if not path.is_file():
-        return None
-    digest = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def policy_from_spec(spec: str) -> Policy:

@@ -9,6 +9,7 @@ newest = largest step number in the name (``step_000500`` > ``step_000200``).
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import re
 from pathlib import Path
@@ -37,6 +38,18 @@ def save_checkpoint(directory: str | Path, model: SlimModel, stats: NormStats,
     (directory / CONFIG).write_text(json.dumps(payload, indent=2) + "\n")
     (directory / STATS).write_text(json.dumps(stats.to_dict(), indent=2) + "\n")
     return directory
+
+
+def weights_sha256(directory: str | Path) -> str | None:
+    """sha256 of a checkpoint's model.safetensors (what a results file or an average is traced back to)."""
+    path = Path(directory) / WEIGHTS
+    if not path.is_file():
+        return None
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
 
 
 def _step_of(path: Path) -> int:

@@ -1,4 +1,4 @@
-"""`slim-policy`: command-line entry point. Subcommands: params, bench, train, fit, serve.
+"""`slim-policy`: command-line entry point. Subcommands: params, bench, train, fit, average, serve.
 
 Each subcommand is a (configure, run) pair registered in COMMANDS, so adding one is one entry.
 """
@@ -72,6 +72,18 @@ def _run_fit(args: argparse.Namespace) -> int:
     return run(args)
 
 
+def _configure_average(p: argparse.ArgumentParser) -> None:
+    from slim_policy.average import add_arguments
+
+    add_arguments(p)
+
+
+def _run_average(args: argparse.Namespace) -> int:
+    from slim_policy.average import run
+
+    return run(args)
+
+
 def _configure_serve(p: argparse.ArgumentParser) -> None:
     from slim_policy.serve import add_arguments
 
@@ -90,6 +102,8 @@ COMMANDS = {
     "train": ("train Stage 1 (IDM + FDM) or Stage 2 (policy); re-running resumes", _configure_train, _run_train),
     "fit": ("offline fit of a Stage-2 checkpoint per action dimension, with image/proprio-shuffle controls",
             _configure_fit, _run_fit),
+    "average": ("average the weights of checkpoints of one model (stochastic weight averaging)",
+                _configure_average, _run_average),
     "serve": ("serve a checkpoint over websocket (openpi protocol) for `slim-envs eval --policy ws://...`",
               _configure_serve, _run_serve),
 }

@@ -1,4 +1,4 @@
-"""Flow matching: the time convention, the training pair and the ONE Euler integrator.
+"""Flow matching: the time convention, the training pair and the integrators (Euler, midpoint).
 
 Time convention (the paper's; every other file defers to this one):
     tau = 0 is pure noise, tau = 1 is clean data.
@@ -39,14 +39,46 @@ def sample_tau(batch: int, sampler: str, generator: torch.Generator | None, devi
     raise ValueError(f"unknown tau sampler {sampler!r}")
 
 
+def _check_steps(num_steps: int) -> float:
+    if num_steps < 1:
+        raise ValueError("num_steps must be >= 1")
+    return 1.0 / num_steps
+
+
+def _times(x: torch.Tensor, tau: float) -> torch.Tensor:
+    return torch.full((x.shape[0],), tau, device=x.device, dtype=torch.float32)   # (B,)
+
+
 def euler_integrate(velocity: Velocity, x0: torch.Tensor, num_steps: int) -> torch.Tensor:
     """Integrate dx/dtau = velocity(x, tau) from tau = 0 to 1 in num_steps equal Euler steps. Stateless:
     everything a step needs is in (x, tau), so cached and uncached velocity functions share this loop."""
-    if num_steps < 1:
-        raise ValueError("num_steps must be >= 1")
-    dt = 1.0 / num_steps
+    dt = _check_steps(num_steps)
     x = x0
     for step in range(num_steps):
-        tau = torch.full((x.shape[0],), step * dt, device=x.device, dtype=torch.float32)   # (B,)
-        x = x + dt * velocity(x, tau).to(x.dtype)
+        x = x + dt * velocity(x, _times(x, step * dt)).to(x.dtype)
     return x
+
+
+def midpoint_integrate(velocity: Velocity, x0: torch.Tensor, num_steps: int) -> torch.Tensor:
+    """The explicit midpoint rule: two velocity calls a step (at tau and tau + dt/2), second-order accurate,
+    so its error falls as dt^2 where Euler's falls as dt. It never queries tau = 1, which training (tau in
+    [0, 1)) does not cover, unlike Heun's rule."""
+    dt = _check_steps(num_steps)
+    x = x0
+    for step in range(num_steps):
+        tau = step * dt
+        half = x + (0.5 * dt) * velocity(x, _times(x, tau)).to(x.dtype)
+        x = x + dt * velocity(half, _times(x, tau + 0.5 * dt)).to(x.dtype)
+    return x
+
+
+# name -> (integrator, velocity calls per step); the ``slim:`` spec's ``integrator=`` option picks one.
+INTEGRATORS = {"euler": (euler_integrate, 1), "midpoint": (midpoint_integrate, 2)}
+
+
+def integrate(velocity: Velocity, x0: torch.Tensor, num_steps: int, method: str = "euler") -> torch.Tensor:
+    try:
+        integrator, _ = INTEGRATORS[method]
+    except KeyError:
+        raise ValueError(f"unknown flow integrator {method!r}; valid: {', '.join(INTEGRATORS)}") from None
+    return integrator(velocity, x0, num_steps)

@@ -131,6 +131,30 @@ def test_flow_steps_override_the_checkpoints_integration(ckpt):
         policy_from_spec(f"{path}?flow_steps=0")
 
 
+def test_integrator_option_picks_the_rule(ckpt):
+    _, path, _ = ckpt
+    euler, midpoint = policy_from_spec(str(path)), policy_from_spec(f"{path}?integrator=midpoint")
+    assert (euler.metadata()["integrator"], midpoint.metadata()["integrator"]) == ("euler", "midpoint")
+    euler.reset("put the carrot in the bowl")
+    midpoint.reset("put the carrot in the bowl")
+    assert not np.array_equal(euler.act(_obs()), midpoint.act(_obs()))   # same noise, another rule
+    with pytest.raises(ValueError, match="unknown integrator 'rk4'; valid: euler, midpoint"):
+        policy_from_spec(f"{path}?integrator=rk4")
+
+
+def test_binary_gripper_sends_the_sign_and_leaves_the_arm_alone(ckpt):
+    _, path, _ = ckpt
+    continuous, binary = policy_from_spec(str(path)), policy_from_spec(f"{path}?gripper=binary")
+    assert binary.metadata()["gripper"] == "binary"
+    continuous.reset("put the carrot in the bowl")
+    binary.reset("put the carrot in the bowl")
+    a, b = continuous.act(_obs()), binary.act(_obs())
+    np.testing.assert_array_equal(a[:, :6], b[:, :6])
+    np.testing.assert_array_equal(b[:, 6], np.where(a[:, 6] >= 0, 1.0, -1.0))
+    with pytest.raises(ValueError, match="unknown gripper mode 'sticky'; valid: continuous, binary"):
+        policy_from_spec(f"{path}?gripper=sticky")
+
+
 def test_noise_scale_is_a_sampling_temperature(ckpt):
     """Near 0 every seed starts the flow at the same point, so the chunk no longer depends on the seed; at 1
     it does. Out-of-range scales (and NaN) are refused when the policy is built."""

@@ -1,7 +1,9 @@
-"""The time convention and the shared Euler integrator."""
+"""The time convention and the shared integrators (Euler, midpoint)."""
 import torch
 
-from slim_policy.flow import euler_integrate, interpolate, sample_tau, target_velocity
+import pytest
+
+from slim_policy.flow import euler_integrate, integrate, interpolate, midpoint_integrate, sample_tau, target_velocity
 
 
 def test_convention_endpoints():
@@ -34,6 +36,41 @@ def test_euler_follows_the_straight_path_to_the_data():
     a, eps = torch.randn(2, 8, 7, generator=g), torch.randn(2, 8, 7, generator=g)
     out = euler_integrate(lambda x, tau: target_velocity(a, eps), eps, num_steps=4)
     torch.testing.assert_close(out, a, rtol=0, atol=1e-6)
+
+
+def test_midpoint_is_exact_where_euler_is_not_and_never_asks_tau_1():
+    """A velocity linear in tau (x(1) = x0 + c) is integrated exactly by the midpoint rule; Euler's left
+    sums fall short by c / (2 * steps). The midpoint rule calls the velocity at tau and tau + dt/2."""
+    x0, c = torch.tensor([[1.0, -2.0]]), torch.tensor([[3.0, 0.5]])
+    calls = []
+
+    def velocity(x, tau):
+        calls.append(round(tau[0].item(), 6))
+        return 2 * tau.view(-1, 1) * c
+
+    torch.testing.assert_close(midpoint_integrate(velocity, x0, 4), x0 + c, rtol=0, atol=1e-6)
+    assert calls == [0.0, 0.125, 0.25, 0.375, 0.5, 0.625, 0.75, 0.875]
+    torch.testing.assert_close(euler_integrate(velocity, x0, 4), x0 + 0.75 * c, rtol=0, atol=1e-6)
+
+
+def test_midpoint_error_falls_as_dt_squared():
+    """dx/dtau = x from x0 = 1 ends at e: halving dt divides Euler's error by ~2 and the midpoint's by ~4."""
+    x0 = torch.ones(1, 1, dtype=torch.float64)
+
+    def error(method, steps):
+        return abs(integrate(lambda x, tau: x, x0, steps, method).item() - torch.e)
+
+    assert 1.9 < error("euler", 10) / error("euler", 20) < 2.1
+    assert 3.8 < error("midpoint", 10) / error("midpoint", 20) < 4.2
+    assert error("midpoint", 5) < error("euler", 10) / 5             # same 10 velocity calls, 8x closer
+
+
+def test_unknown_integrator_and_bad_steps_are_refused():
+    with pytest.raises(ValueError, match="unknown flow integrator 'rk4'; valid: euler, midpoint"):
+        integrate(lambda x, tau: x, torch.ones(1, 1), 4, "rk4")
+    for method in ("euler", "midpoint"):
+        with pytest.raises(ValueError, match="num_steps must be >= 1"):
+            integrate(lambda x, tau: x, torch.ones(1, 1), 0, method)
 
 
 def test_tau_samplers_are_seeded_and_in_range():
