@@ -30,15 +30,14 @@ def average_checkpoints(specs: Sequence[str | Path], out: str | Path) -> Path:
     out = Path(out)
     if out.exists() and any(out.iterdir()):
         raise ValueError(f"{out} exists and is not empty; averaging never overwrites a checkpoint")
-    first_cfg, first_stats = read_config(dirs[0]), read_stats(dirs[0])
+    model, stats, _ = load_checkpoint(dirs[0])
     for d in dirs[1:]:
-        if not same_weights_config(read_config(d), first_cfg):
+        if not same_weights_config(read_config(d), model.cfg):
             raise ValueError(f"{d} has another model config than {dirs[0]}")
-        if read_stats(d).to_dict() != first_stats.to_dict():
+        if read_stats(d).to_dict() != stats.to_dict():
             raise ValueError(f"{d} has other normalisation stats than {dirs[0]}: its actions are not "
                              f"the same units, so its weights cannot be averaged with them")
-    model, stats, _ = load_checkpoint(dirs[0])
-    reference = {k: v.detach().clone() for k, v in model.state_dict().items()}
+    reference = model.state_dict()
     sums = {k: v.double() for k, v in reference.items() if v.is_floating_point()}
     for d in dirs[1:]:
         state = load_file(str(d / WEIGHTS))

@@ -72,13 +72,13 @@ def midpoint_integrate(velocity: Velocity, x0: torch.Tensor, num_steps: int) -> 
     return x
 
 
-# name -> (integrator, velocity calls per step); the ``slim:`` spec's ``integrator=`` option picks one.
-INTEGRATORS = {"euler": (euler_integrate, 1), "midpoint": (midpoint_integrate, 2)}
+# The ``slim:`` spec's ``integrator=`` option picks one by name.
+INTEGRATORS = {"euler": euler_integrate, "midpoint": midpoint_integrate}
 
 
 def integrate(velocity: Velocity, x0: torch.Tensor, num_steps: int, method: str = "euler") -> torch.Tensor:
     try:
-        integrator, _ = INTEGRATORS[method]
+        integrator = INTEGRATORS[method]
     except KeyError:
         raise ValueError(f"unknown flow integrator {method!r}; valid: {', '.join(INTEGRATORS)}") from None
     return integrator(velocity, x0, num_steps)

@@ -1,7 +1,6 @@
 """The time convention and the shared integrators (Euler, midpoint)."""
-import torch
-
 import pytest
+import torch
 
 from slim_policy.flow import euler_integrate, integrate, interpolate, midpoint_integrate, sample_tau, target_velocity
 
