@@ -11,7 +11,7 @@ OUT ?= runs/$(subst :,_,$(subst /,_,$(POLICY)))
 # Everything `make run` writes is git-ignored (runs/, leaderboard/*.sqlite*), so it leaves `git status` clean.
 BOARD_OUT ?= runs/leaderboard
 
-.PHONY: setup run board test test-slow bench clean
+.PHONY: setup run board verify-references test test-slow bench clean
 
 setup: $(STAMP)
 
@@ -26,14 +26,20 @@ $(STAMP): pyproject.toml scripts/setup_system.sh
 
 run: $(STAMP)
 	$(BIN)/slim-envs eval --policy $(POLICY) --tasks all --conditions all --trials $(TRIALS) --workers $(WORKERS) --record-actions --out $(OUT)
-	$(BIN)/slim-envs leaderboard submit $(OUT)/results.json --name $(POLICY) --if-new $(if $(filter 10,$(TRIALS)),,--allow-partial)
+	$(BIN)/slim-envs leaderboard submit $(OUT)/results.json --name $(POLICY) --if-new --verify --workers $(WORKERS) --quiet $(if $(filter 10,$(TRIALS)),,--allow-partial)
 	$(BIN)/slim-envs leaderboard show
 	$(BIN)/slim-envs leaderboard render --out $(BOARD_OUT)
 
 # Regenerates the committed board (leaderboard/index.html, .md, .png) on purpose, from the default database;
-# commit it from a board holding the reference entries only (a fresh clone seeds them on first use).
+# commit it from a board holding the reference entries only (a fresh clone seeds them on first use, with
+# the replay outcome each reference folder carries in verification.json).
 board: $(STAMP)
 	$(BIN)/slim-envs leaderboard render --out leaderboard
+
+# Replays every committed reference from its action logs and rewrites its verification.json (after the
+# references change, e.g. a new protocol version); then `make board`.
+verify-references: $(STAMP)
+	$(BIN)/slim-envs leaderboard verify --references --workers $(WORKERS)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

@@ -17,6 +17,10 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 from slim_envs.protocol import ALL_CONDITIONS, CONDITIONS, EXTENDED_GRID, PROTOCOL_VERSION, TASKS  # noqa: E402
 from slim_envs.protocol import check_name as _check_name  # noqa: E402
 from slim_envs.protocol import split_composition as _split_composition  # noqa: E402
+from slim_envs import gym_ids as _gym_ids  # noqa: E402
+
+# gymnasium.make("SlimBench/<task>-<condition>-v<protocol>") works after `import slim_envs` (see gym_ids).
+_gym_ids.install()
 
 
 def make(task: str, condition: str = "nominal", trial: int = 0, **opts):

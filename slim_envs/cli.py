@@ -228,7 +228,7 @@ def _main(argv=None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (ValueError, FileNotFoundError, RuntimeError) as exc:
+    except (ValueError, FileNotFoundError, FileExistsError, RuntimeError) as exc:
         print(f"slim-envs {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

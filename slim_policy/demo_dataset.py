@@ -65,6 +65,27 @@ def _resolve(paths) -> list[Path]:
     return out
 
 
+NUMERIC_KEYS = ("actions", "obs/proprio")   # what training normalises and learns from
+
+
+def check_numeric(group, path, name: str) -> None:
+    """Refuse a demo whose actions or proprio are not all finite real numbers, in one sentence naming the
+    file, the demo, the array and the first bad step: NaN would reach the normalisation statistics and
+    every weight, text would fail deep inside NumPy without saying where it came from."""
+    for key in NUMERIC_KEYS:
+        if key not in group:
+            raise ValueError(f"{path}: {name} has no {key}; it is not a slim-bench demo (`slim-envs demos verify`)")
+        values = group[key][()]
+        if values.dtype.kind not in "iuf":
+            raise ValueError(f"{path}: {name}/{key} holds {values.dtype} values, not numbers; fix or remove "
+                             "that demo (`slim-envs demos verify` checks a demo directory)")
+        bad = ~np.isfinite(values)
+        if bad.any():
+            step = int(np.argwhere(bad)[0][0])
+            raise ValueError(f"{path}: {name}/{key} holds a non-finite value ({values[bad][0]}) at step {step}; "
+                             "nothing was written: fix or remove that demo")
+
+
 class DemoWindowDataset(Dataset):
     """(observation, action chunk, future views) windows over every step of every demo in ``paths``."""
 
@@ -91,6 +112,7 @@ class DemoWindowDataset(Dataset):
                 task = json.loads(data.attrs["env_args"])["env_kwargs"]["task"]
                 for name in _demo_names(data):
                     g = data[name]
+                    check_numeric(g, path, name)
                     self.demos.append((k, name, int(g["actions"].shape[0]), str(g.attrs["instruction"]), task))
         self._starts = np.cumsum([0] + [d[2] for d in self.demos]).tolist()
         self._pid: int | None = None

@@ -7,6 +7,7 @@ ViT-S or a "with registers" checkpoint cannot be half-loaded into the wrong conf
 """
 from __future__ import annotations
 
+import pickle
 from pathlib import Path
 from typing import Mapping
 
@@ -29,7 +30,15 @@ def read_state_dict(path: str | Path) -> dict[str, torch.Tensor]:
     if path.suffix == ".safetensors":
         return load_file(str(path))
     if path.suffix in (".pth", ".pt", ".bin"):
-        state = torch.load(str(path), map_location="cpu", weights_only=True)
+        try:
+            state = torch.load(str(path), map_location="cpu", weights_only=True)
+        except pickle.UnpicklingError:
+            raise VisionWeightsError(f"{path} holds pickled Python objects besides tensors, which are never "
+                                     "loaded (only a plain state dict is read, weights_only=True): save "
+                                     "model.state_dict() with torch.save, or use .safetensors") from None
+        except (RuntimeError, EOFError, OSError) as exc:
+            first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+            raise VisionWeightsError(f"{path} cannot be read as a PyTorch state dict: {first}") from None
         if not isinstance(state, Mapping):
             raise VisionWeightsError(f"{path} holds a {type(state).__name__}, not a state dict")
         return dict(state)

@@ -40,7 +40,7 @@ def test_the_client_refuses_a_message_over_the_cap():
     port, stop = start_openpi_style_server(lambda obs: {"actions": CHUNK}, metadata={"blob": blob})
     try:
         client = RemotePolicy(f"ws://127.0.0.1:{port}", timeout_s=10)
-        with pytest.raises(RemotePolicyError, match="before sending metadata"):
+        with pytest.raises(RemotePolicyError, match="sent metadata, but its message was larger than the 16 MiB limit"):
             client.reset("x")
         client.close()
     finally:

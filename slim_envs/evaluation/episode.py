@@ -4,6 +4,9 @@ Robust to bad policies: an exception (SystemExit included), a non-finite or wron
 call that exceeds the per-call timeout ends the episode with score 0 and the error recorded; the caller
 goes on. A policy that ends its process is handled one level up: the runner runs policies in a process of
 their own (``slim_envs.evaluation.isolation``), whose death reaches this loop as a PolicyFailure.
+
+A policy sees ``observation["privileged"]`` (object poses) only if it declares ``uses_privileged``: what
+the board marks is then what the policy could read.
 """
 from __future__ import annotations
 
@@ -30,6 +33,16 @@ class EpisodeKey:
 
 class PolicyTimeout(PolicyFailure):
     pass
+
+
+PRIVILEGED_KEY = "privileged"
+
+
+def visible_observation(observation, uses_privileged: bool):
+    """The observation a policy is given: without the privileged facts unless it declared it uses them."""
+    if uses_privileged or PRIVILEGED_KEY not in observation:
+        return observation
+    return {k: v for k, v in observation.items() if k != PRIVILEGED_KEY}
 
 
 class _TimedCaller:
@@ -67,9 +80,12 @@ class _TimedCaller:
 
 
 def run_episode(env, policy, key: EpisodeKey, *, replan: int | None = None, policy_timeout_s: float | None = 60.0,
-                record_actions: bool = False, frame_callback=None, split: str = "test") -> dict:
+                record_actions: bool = False, frame_callback=None, split: str = "test",
+                give_privileged: bool | None = None) -> dict:
     """Run one episode and return its record (see DESIGN.md section 4). ``split`` names the trial stream
-    ``env`` was built for (slim_envs.make(..., split=)); the record's seeds come from it."""
+    ``env`` was built for (slim_envs.make(..., split=)); the record's seeds come from it.
+    ``give_privileged``: whether act() sees observation["privileged"] (None: as the policy declares now;
+    the runner passes what the policy declared when the run started, which results record)."""
     env.set_trial(key.trial)
     policy = adapt(policy)
     call = _TimedCaller(policy_timeout_s)
@@ -85,11 +101,12 @@ def run_episode(env, policy, key: EpisodeKey, *, replan: int | None = None, poli
         frame_callback(ts.observation)
     try:
         t0 = time.perf_counter()
+        given_privileged = bool(call(lambda: policy.uses_privileged)) if give_privileged is None else give_privileged
         call(policy.reset, ts.observation["instruction"], seed=seeds.policy)
         policy_time += time.perf_counter() - t0
         while not ts.last():
             t0 = time.perf_counter()
-            chunk = validate_chunk(call(policy.act, ts.observation))
+            chunk = validate_chunk(call(policy.act, visible_observation(ts.observation, given_privileged)))
             policy_time += time.perf_counter() - t0
             n = len(chunk) if replan is None else min(replan, len(chunk))
             t0 = time.perf_counter()

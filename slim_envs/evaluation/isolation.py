@@ -16,13 +16,23 @@ is recorded as errored with this text and the grid goes on):
   thread cannot be.
 
 After any failure the object is dead; the runner builds a fresh one (a new process) for the next episode.
+
+The policy process leads a process group of its own and, once built, works in a private temporary
+folder (not the run's working directory) with an empty command line (it is not told where OUT is).
+Whenever the process is stopped (closed, failed, killed, or its worker exiting), the whole group is
+killed: a child the policy forked does not outlive the policy. Building the policy is bounded by the same
+timeout as every call (``--policy-timeout``).
 """
 from __future__ import annotations
 
 import multiprocessing
 import os
+import shutil
 import signal
+import sys
+import tempfile
 import traceback
+import weakref
 from typing import Any, Mapping
 
 from slim_envs.evaluation.episode import PolicyTimeout
@@ -30,8 +40,7 @@ from slim_envs.policies.base import PolicyFailure, PolicyMetadataError, adapt, v
 from slim_envs.process_guard import die_with_parent
 from slim_envs.policies.spec import load_policy
 
-# How long a policy may take to build (a checkpoint load, a server connect) before it counts as hung;
-# the per-call timeout is for one act(), much shorter than loading a large model.
+# How long a policy may take to build when no timeout is given (the runner passes --policy-timeout).
 LOAD_TIMEOUT_S = 600.0
 # A process asked to close gets this long to release its resources before it is killed.
 CLOSE_GRACE_S = 5.0
@@ -64,8 +73,18 @@ def _describe_exit(code: int | None) -> str:
     return f"exited with code {code}"
 
 
-def _serve(spec: str, conn, parent_pid: int | None = None) -> None:
+def _kill_group(pgid: int, workdir: str) -> None:
+    """Kill what is left of a policy's process group (its forked children) and remove its folder."""
+    try:
+        os.killpg(pgid, signal.SIGKILL)
+    except (ProcessLookupError, PermissionError):   # no member left (or the group was never made)
+        pass
+    shutil.rmtree(workdir, ignore_errors=True)
+
+
+def _serve(spec: str, conn, parent_pid: int | None = None, workdir: str | None = None) -> None:
     """The policy process: build the policy, then answer (op, args) requests until told to close."""
+    os.setpgid(0, 0)   # a group of its own: everything it forks dies with it (_kill_group)
     if parent_pid is not None:   # a killed worker takes its policy process with it
         die_with_parent(parent_pid)
     # Ctrl-C in a terminal reaches the whole process group; the run, not the policy, decides what it means.
@@ -78,7 +97,10 @@ def _serve(spec: str, conn, parent_pid: int | None = None) -> None:
             break
         try:
             if op == "load":
-                policy = adapt(load_policy(spec), f"policy spec {spec!r}")
+                policy = adapt(load_policy(spec), f"policy spec {spec!r}")   # relative paths: the run's cwd
+                if workdir is not None:
+                    os.chdir(workdir)
+                sys.argv = sys.argv[:1]   # the runner's arguments (--out) are none of the policy's business
                 result = None
             elif op == "act":
                 # Validated here so that only a plain float32 array has to travel back.
@@ -101,13 +123,17 @@ def _serve(spec: str, conn, parent_pid: int | None = None) -> None:
 class IsolatedPolicy:
     """The policy of ``spec`` in its own process, behind the full policy contract."""
 
-    def __init__(self, spec: str, *, timeout_s: float | None = None, load_timeout_s: float = LOAD_TIMEOUT_S):
+    def __init__(self, spec: str, *, timeout_s: float | None = None, load_timeout_s: float | None = LOAD_TIMEOUT_S):
         self.spec = spec
         self.timeout_s = timeout_s
         ctx = multiprocessing.get_context("spawn")
         self._conn, child = ctx.Pipe()
-        self._proc = ctx.Process(target=_serve, args=(spec, child, os.getpid()), name="slim-policy", daemon=True)
+        workdir = tempfile.mkdtemp(prefix="slim-policy-")
+        self._proc = ctx.Process(target=_serve, args=(spec, child, os.getpid(), workdir), name="slim-policy",
+                                 daemon=True)
         self._proc.start()
+        # Runs once: at _stop, or when this process exits without closing the policy (a pool worker).
+        self._reap = weakref.finalize(self, _kill_group, self._proc.pid, workdir)
         child.close()   # only the policy process holds its end: its death then reads as EOF here
         self._dead: str | None = None
         try:
@@ -149,6 +175,10 @@ class IsolatedPolicy:
             if not self._conn.poll(timeout_s):
                 self._dead = "was killed after a call timed out"
                 self._stop()
+                if op == "load":
+                    raise PolicyTimeout(f"building the policy took longer than the --policy-timeout of "
+                                        f"{timeout_s:g} s; its process was killed (raise --policy-timeout for a "
+                                        "policy that loads slowly)")
                 raise PolicyTimeout(f"policy call {op}() exceeded the per-call timeout of {timeout_s:g} s; "
                                     "its process was killed")
             status, value = self._conn.recv()
@@ -169,5 +199,6 @@ class IsolatedPolicy:
         if self._proc.is_alive():
             self._proc.kill()
             self._proc.join()
+        self._reap()   # the policy's forked children go with it
         if self._dead is None:
             self._dead = "was closed"

@@ -8,7 +8,11 @@ of the same command skips finished episodes (``retry_errors`` also re-runs the e
 The policy runs in a process of its own per worker (``isolation.py``) unless ``isolate=False``: then a
 policy that ends its process (os._exit, a segfault) ends the run with it. One run at a time holds OUT
 (``run_lock.py``); the run identity is written only once the policy has loaded, so a mistyped spec
-leaves the directory free for the corrected command.
+leaves the directory free for the corrected command. A folder that is not an eval run (no run.json) is
+refused unless it is empty, so a run never adopts or overwrites files it did not write. The parent keeps
+the run's records (``run_records.py``): a policy that deletes or edits files in OUT changes nothing.
+A policy sees ``observation["privileged"]`` only if it declares ``uses_privileged``, and results say
+what it was given.
 """
 from __future__ import annotations
 
@@ -19,15 +23,15 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 
 from slim_envs import protocol
-from slim_envs.evaluation.episode import EpisodeKey, run_episode
+from slim_envs.evaluation.episode import EpisodeKey, PolicyTimeout, _TimedCaller, run_episode
 from slim_envs.evaluation.figures import conditions_sheet, progress_bar_chart
 from slim_envs.evaluation.isolation import IsolatedPolicy, PolicyRaised
 from slim_envs.evaluation.provenance import protocol_block
 from slim_envs.evaluation.results import aggregate, markdown_table, sort_records
-from slim_envs.evaluation.run_lock import hold_run_directory
+from slim_envs.evaluation.run_lock import LOCK_NAME, hold_run_directory
+from slim_envs.evaluation.run_records import RunRecords
 from slim_envs.evaluation.video import VideoWriter, video_relpath
 from slim_envs.parallel import BACKENDS, execute
 from slim_envs.policies.base import PolicyMetadataError, adapt
@@ -55,6 +59,7 @@ class EvalConfig:
     split: str = "test"             # "test": the protocol's trials; "val": held-out tuning trials
     isolate: bool = True            # the policy in its own process (its death costs one episode, not the run)
     retry_errors: bool = False      # on resume, run errored episodes again (a server that was down)
+    give_privileged: bool = False   # set by the runner from what the policy declares (uses_privileged)
 
     def __post_init__(self) -> None:
         protocol.check_name("split", self.split, protocol.SPLITS)
@@ -91,10 +96,15 @@ def _worker_close() -> None:
 
 
 def open_policy(cfg: EvalConfig):
-    """The policy of ``cfg`` behind the full contract: in its own process unless ``cfg.isolate`` is off."""
+    """The policy of ``cfg`` behind the full contract: in its own process unless ``cfg.isolate`` is off.
+    Building it is bounded by ``--policy-timeout`` like every call (an isolated one is killed past it)."""
     if cfg.isolate:
-        return IsolatedPolicy(cfg.policy, timeout_s=cfg.policy_timeout_s)
-    return adapt(load_policy(cfg.policy), f"policy spec {cfg.policy!r}")
+        return IsolatedPolicy(cfg.policy, timeout_s=cfg.policy_timeout_s, load_timeout_s=cfg.policy_timeout_s)
+    try:
+        return _TimedCaller(cfg.policy_timeout_s)(lambda: adapt(load_policy(cfg.policy), f"policy spec {cfg.policy!r}"))
+    except PolicyTimeout:
+        raise PolicyTimeout(f"building the policy took longer than --policy-timeout ({cfg.policy_timeout_s:g} s); "
+                            "raise --policy-timeout for a policy that loads slowly") from None
 
 
 def _worker_policy():
@@ -120,7 +130,7 @@ def _worker_run(key: EpisodeKey) -> dict:
     timeout_s = None if cfg.isolate else cfg.policy_timeout_s
     record = run_episode(env, policy, key, replan=cfg.replan, policy_timeout_s=timeout_s,
                          record_actions=cfg.record_actions, frame_callback=video.add if video else None,
-                         split=cfg.split)
+                         split=cfg.split, give_privileged=cfg.give_privileged)
     if video is not None:
         record["video_path"] = str(video_relpath(key)) if video.close() else None
     if record.get("error"):
@@ -130,15 +140,7 @@ def _worker_run(key: EpisodeKey) -> dict:
             policy.close()
         except Exception:   # noqa: BLE001 - a broken policy may fail to close too; it is dropped either way
             pass
-    actions = record.pop("_actions", None)
-    if actions is not None:
-        rel = Path("actions") / key.task / key.condition / f"{key.trial:03d}.npy"
-        path = Path(cfg.out) / rel
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(".tmp.npy")
-        np.save(tmp, actions)
-        os.replace(tmp, path)
-        record["actions_path"] = str(rel)
+    # The action log travels back with the record: the parent writes it and keeps it (run_records.py).
     return record
 
 
@@ -167,6 +169,18 @@ def write_json_atomic(path: Path, obj) -> None:
     tmp = path.with_suffix(path.suffix + ".tmp")
     tmp.write_text(json.dumps(obj, indent=1, sort_keys=False) + "\n")
     os.replace(tmp, path)
+
+
+def check_run_folder(out: Path) -> None:
+    """Refuse a folder that is not an eval run (no run.json) unless it is empty: its files (another
+    program's episodes.jsonl, a user's results.md) would be adopted or overwritten."""
+    if (out / "run.json").exists():
+        return
+    others = sorted(p.name for p in out.iterdir() if p.name != LOCK_NAME)
+    if others:
+        shown = ", ".join(others[:5]) + (f" and {len(others) - 5} more" if len(others) > 5 else "")
+        raise ValueError(f"{out} is not an eval run folder (it has no run.json) and is not empty ({shown}); "
+                         "nothing was read or written: give --out a new or empty folder")
 
 
 def check_run_identity(out: Path, cfg, *, write: bool = True) -> None:
@@ -204,45 +218,49 @@ def _resume(episodes_path: Path, cfg: EvalConfig) -> dict[str, dict]:
 def run_eval(cfg: EvalConfig, *, show_progress: bool = True) -> dict:
     if cfg.backend not in BACKENDS:
         raise ValueError(f"unknown backend {cfg.backend!r}; valid backends: {', '.join(BACKENDS)}")
-    out = Path(cfg.out)
+    # Absolute from here on: a policy that changes the working directory (in-process) cannot move OUT.
+    out = Path(cfg.out).resolve()
+    cfg = dataclasses.replace(cfg, out=str(out))
     out.mkdir(parents=True, exist_ok=True)
-    with hold_run_directory(out):
-        return _run_locked(cfg, out, show_progress)
+    with hold_run_directory(out) as lock:
+        return _run_locked(cfg, out, show_progress, lock)
 
 
-def _run_locked(cfg: EvalConfig, out: Path, show_progress: bool) -> dict:
+def _run_locked(cfg: EvalConfig, out: Path, show_progress: bool, lock) -> dict:
+    check_run_folder(out)
     check_run_identity(out, cfg, write=False)
     # Ask the policy for its metadata before the episodes: a policy that cannot load (or whose metadata
     # results.json could not hold) fails here, once, before anything is written, and a one-client-at-a-time
     # server is not kept waiting behind the episodes' own connection.
     policy_meta = _policy_metadata(cfg)
+    cfg = dataclasses.replace(cfg, give_privileged=policy_meta["privileged_given"])
     check_run_identity(out, cfg)
     episodes_path = out / "episodes.jsonl"
     wanted = {k.as_id(): k for k in cfg.keys()}
     done = _resume(episodes_path, cfg)
+    records_kept = RunRecords(out, cfg.run_identity(), lock)
     todo = [k for rid, k in wanted.items() if rid not in done]
     # Provenance is taken now, from the code and assets the workers are about to run.
     proto = protocol_block(cfg.tasks, cfg.conditions, cfg.trials, replan=cfg.replan,
                            render_mode=cfg.render_mode, image_size=cfg.image_size, split=cfg.split)
     bar = _progress_bar(len(wanted), len(done), show_progress)
     start = time.perf_counter()
-    with open(episodes_path, "a") as log:
-        def finish(rec: dict) -> None:
-            log.write(json.dumps(rec) + "\n")
-            log.flush()
-            os.fsync(log.fileno())
-            done[EpisodeKey(rec["task"], rec["condition"], rec["trial"]).as_id()] = rec
-            bar.update(1)
-            bar.set_postfix_str(f"{rec['task']}/{rec['condition']}/{rec['trial']} score={rec['score']}")
-
-        for rec in _execute(cfg, todo):
-            finish(rec)
+    for rec in _execute(cfg, todo):
+        actions = rec.pop("_actions", None)
+        rel = Path("actions") / rec["task"] / rec["condition"] / f"{rec['trial']:03d}.npy"
+        records_kept.append(rec, actions, rel if actions is not None else None)
+        done[EpisodeKey(rec["task"], rec["condition"], rec["trial"]).as_id()] = rec
+        bar.update(1)
+        bar.set_postfix_str(f"{rec['task']}/{rec['condition']}/{rec['trial']} score={rec['score']}")
     bar.close()
+    records_kept.check()
     elapsed = time.perf_counter() - start
     records = sort_records(list(done.values()))
     results = {"protocol": proto, "policy": policy_meta, "per_episode": records, "aggregate": aggregate(records)}
     results["run"] = {"workers": cfg.workers, "episodes_run_now": len(todo), "wall_time_s": round(elapsed, 2),
                       "policy_process": "isolated" if cfg.isolate else "in-process"}
+    if records_kept.restored:
+        results["run"]["restored"] = records_kept.restored
     write_json_atomic(out / "results.json", results)
     (out / "results.md").write_text(markdown_table(results["aggregate"]) + "\n")
     if cfg.figures:
@@ -269,16 +287,34 @@ def _policy_metadata(cfg: EvalConfig) -> dict:
     except Exception as exc:   # noqa: BLE001 - any failure to build the policy ends the run, clearly
         raise RuntimeError(f"could not load policy {cfg.policy!r}: {type(exc).__name__}: {exc}") from exc
     try:
-        meta = {"spec": cfg.policy}
         try:
-            meta.update(policy.metadata())
+            own = dict(policy.metadata())
         except PolicyMetadataError as exc:   # results.json could not hold it: stop before any episode
             raise RuntimeError(str(exc)) from exc
         except Exception as exc:   # noqa: BLE001 - metadata is best effort (a remote server may be down)
-            meta["metadata_error"] = f"{type(exc).__name__}: {exc}"
-        meta["uses_privileged"] = bool(policy.uses_privileged)
+            own = {"metadata_error": f"{type(exc).__name__}: {exc}"}
+        uses_privileged = bool(policy.uses_privileged)
     finally:
         policy.close()
+    return policy_block(cfg.policy, own, uses_privileged)
+
+
+# The runner's own facts about the policy: a policy's metadata() cannot set them.
+RUNNER_POLICY_FIELDS = ("spec", "uses_privileged", "privileged_given", "metadata_overridden")
+
+
+def policy_block(spec: str, own: dict, uses_privileged: bool) -> dict:
+    """results.json's policy block: the policy's metadata, then the runner's fields over it (a metadata key
+    that tried to set one, other than the same ``uses_privileged``, is named in ``metadata_overridden``)."""
+    runner = {"spec": spec, "uses_privileged": uses_privileged,
+              # What the episodes passed to act(): observation["privileged"] only to a policy that declares it.
+              "privileged_given": uses_privileged}
+    clashes = sorted(k for k in own if k in RUNNER_POLICY_FIELDS and own[k] != runner.get(k))
+    meta = {**own, **runner}
+    if clashes:
+        meta["metadata_overridden"] = {k: own[k] for k in clashes}
+    else:
+        meta.pop("metadata_overridden", None)
     return meta
 
 

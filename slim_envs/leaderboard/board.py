@@ -1,5 +1,7 @@
-"""The board as data: ranked entries (whole protocol, current assets, action logs for every episode),
-entries shown apart (partial grids, off-protocol observations or other assets), unverifiable entries
+"""The board as data: ranked entries (whole protocol, current assets, action logs for every episode, and
+replayed from those logs to their records by ``leaderboard verify`` or ``submit --verify``), entries
+waiting for that replay (complete but not yet verified: their own list, never ranked), entries whose
+replay failed (shown apart with what verify found), entries shown apart (partial grids, off-protocol observations or other assets), unverifiable entries
 (no action logs, so no replay can check a single score; listed last, never ranked) and the extended
 grid's entries (their own section and columns, never ranked: another grid is another question), each with its
 statistics: progress ranks, the success rate (score 1) is shown beside it. Every output format is built from this, so show, render and JSON agree."""
@@ -42,7 +44,7 @@ class Row:
             "episodes": len(e.scores), "errored_episodes": e.errored,
             "model_size_m": e.model_size_m, "latency_ms": e.latency_ms, "partial": e.partial,
             "assets_match": e.assets_match, "shown_apart_because": e.deviations, "replay": self.replay(),
-            "has_action_logs": e.has_action_logs,
+            "has_action_logs": e.has_action_logs, "verification_failure": e.verification_note or None,
             "submitted_at": e.submitted_at, "package_sha256": e.package_sha256, "assets_sha256": e.assets_sha256,
             "mujoco_version": e.mujoco_version,
         }
@@ -54,6 +56,8 @@ class Board:
     apart: list[Row]
     unverifiable: list[Row] = dataclasses.field(default_factory=list)
     extended: list[Row] = dataclasses.field(default_factory=list)   # extended-grid entries, never ranked
+    unverified: list[Row] = dataclasses.field(default_factory=list)   # complete, waiting for a verify
+    failed: list[Row] = dataclasses.field(default_factory=list)       # their latest verify did not match
 
     @property
     def conditions(self) -> tuple[str, ...]:
@@ -77,13 +81,15 @@ class Board:
 
     def as_dict(self) -> dict:
         return {"protocol_version": protocol.PROTOCOL_VERSION, "ranked": [r.as_dict() for r in self.ranked],
+                "not_yet_verified": [r.as_dict() for r in self.unverified],
+                "failed_verification": [r.as_dict() for r in self.failed],
                 "shown_apart": [r.as_dict() for r in self.apart],
                 "unverifiable": [r.as_dict() for r in self.unverifiable],
                 "extended": [r.as_dict() for r in self.extended]}
 
     @property
     def not_ranked(self) -> list[Row]:
-        return self.apart + self.unverifiable
+        return self.unverified + self.failed + self.apart + self.unverifiable
 
 
 def _order(rows: list[Row]) -> list[Row]:
@@ -96,7 +102,9 @@ def build_board(entries: list[Entry]) -> Board:
     extended = _order([r for r in rows if r.entry.extended])
     rows = [r for r in rows if not r.entry.extended]
     ranked = _order([r for r in rows if r.entry.ranked])
-    apart = _order([r for r in rows if not r.entry.ranked and r.entry.has_action_logs])
+    failed = _order([r for r in rows if r.entry.verified is False])
+    unverified = _order([r for r in rows if r.entry.complete and r.entry.verified is None])
+    apart = _order([r for r in rows if not r.entry.complete and r.entry.has_action_logs and r.entry.verified is not False])
     unverifiable = _order([r for r in rows if not r.entry.has_action_logs])
     numbered, rank = [], 0
     for i, row in enumerate(ranked):
@@ -104,4 +112,5 @@ def build_board(entries: list[Entry]) -> Board:
         if i == 0 or row.summary.overall != ranked[i - 1].summary.overall:
             rank = i + 1
         numbered.append(dataclasses.replace(row, rank=rank))
-    return Board(ranked=numbered, apart=apart, unverifiable=unverifiable, extended=extended)
+    return Board(ranked=numbered, apart=apart, unverifiable=unverifiable, extended=extended, unverified=unverified,
+                 failed=failed)

@@ -30,6 +30,16 @@ def _database(args):
     return database(args.db)
 
 
+def _workers(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number of worker processes >= 1, got {text}")
+    return value
+
+
 def _non_negative(text: str) -> float:
     value = float(text)
     if not value >= 0:
@@ -65,16 +75,24 @@ def cmd_submit(args) -> int:
                 raise
             print(f"not stored: {exc}")
             return 0
+        report = None
+        if args.verify and sub.action_logs is not None:
+            from slim_envs.leaderboard.verify import verify_entry   # local: MuJoCo only for a replay
+            report = verify_entry(engine, entry_id, workers=args.workers, show_progress=not args.quiet)
     s = summarize({(r["task"], r["condition"], r["trial"]): r["score"] for r in sub.episodes}, sub.grid)
     print(f"stored entry {entry_id} {name!r}: overall progress {s.overall:.1f} "
           f"[95% CI {s.overall_ci[0]:.1f}, {s.overall_ci[1]:.1f}], success rate {s.success:.1f}% "
           f"[95% Wilson CI {s.success_ci[0]:.1f}, {s.success_ci[1]:.1f}] over {len(sub.episodes)} episodes"
           + (" (privileged observations)" if sub.uses_privileged else "")
-          + (", with action logs (run `verify` to replay them)" if sub.action_logs else
-             ", without action logs: listed as unverifiable, not ranked (re-run eval with --record-actions)"))
+          + (", without action logs: listed as unverifiable, not ranked (re-run eval with --record-actions)"
+             if not sub.action_logs else "" if report is not None else
+             f", with action logs: not ranked until `slim-envs leaderboard verify {entry_id}` replays them "
+             "(or submit with --verify)"))
+    if report is not None:
+        print(report.text())
     if sub.deviations:
         print("shown apart from the ranked board: " + "; ".join(sub.deviations))
-    return 0
+    return 1 if report is not None and not report.ok and report.verdict == "diverged" else 0
 
 
 @_database_errors
@@ -108,10 +126,25 @@ def cmd_ood(args) -> int:
 @_database_errors
 def cmd_verify(args) -> int:
     from slim_envs.leaderboard.verify import DIVERGED, verify_entry   # local: sqlalchemy only for board commands
+    if args.references:
+        if args.ids:
+            raise ValueError("give entry ids or --references, not both")
+        from slim_envs.leaderboard.references import VERIFICATION_NAME, reference_dirs, verify_reference
+        worst = 0
+        for folder in reference_dirs():
+            report = verify_reference(folder, workers=args.workers, show_progress=not args.quiet)
+            print(report.text() + f"\n  recorded in {folder / VERIFICATION_NAME}")
+            worst = max(worst, int(report.verdict == DIVERGED))
+        return worst
+    if not args.ids:
+        raise ValueError("name the entries to verify (ids or unique names), or give --references")
+    worst = 0
     with _database(args) as engine:
-        report = verify_entry(engine, args.id, show_progress=not args.quiet)
-    print(report.text())
-    return 1 if report.verdict == DIVERGED else 0
+        for ident in args.ids:
+            report = verify_entry(engine, ident, show_progress=not args.quiet, workers=args.workers)
+            print(report.text())
+            worst = max(worst, int(report.verdict == DIVERGED))
+    return worst
 
 
 @_database_errors
@@ -144,10 +177,16 @@ def add_leaderboard_parser(subparsers) -> None:
                    help="an identical entry already on the board is not an error (for scripted re-runs)")
     s.add_argument("--allow-partial", action="store_true",
                    help="accept a sub-grid of the protocol (or off-protocol images); shown apart, not ranked")
+    s.add_argument("--verify", action="store_true",
+                   help="replay every episode from its action log once stored (what ranks an entry; otherwise it "
+                        "waits in the not-yet-verified list for `leaderboard verify`)")
+    s.add_argument("--workers", type=_workers, default=1, help="processes for --verify's replay (default 1)")
+    s.add_argument("--quiet", action="store_true", help="no progress bar for --verify")
     s.set_defaults(func=cmd_submit)
 
-    s = sub.add_parser("show", help="entries ranked by overall progress (95%% bootstrap intervals), with the "
-                                    "success rate beside it (95%% Wilson intervals)")
+    s = sub.add_parser("show", help="verified entries ranked by overall progress (95%% paired bootstrap "
+                                    "intervals), with the success rate beside it (95%% Wilson intervals); "
+                                    "unverified, failed and partial entries listed apart")
     s.add_argument("--format", choices=("table", "md", "json"), default="table")
     s.set_defaults(func=cmd_show)
 
@@ -160,14 +199,21 @@ def add_leaderboard_parser(subparsers) -> None:
     s.add_argument("entry", help="entry id or unique name, or a results.json (or its run directory)")
     s.set_defaults(func=cmd_ood)
 
-    s = sub.add_parser("verify", help="replay an entry's action logs: identical / same outcome / diverged, "
-                                      "with the likely cause",
-                       description="Replays every episode of an entry from its action logs. Verdicts: "
-                                   "'identical' (every bit), 'same outcome' (scores, milestones and steps equal, "
-                                   "final positions within 1e-3; exit 0) or 'diverged' (exit 1); a report that "
-                                   "is not identical names the likely cause (source, package versions, assets "
-                                   "or only the machine).")
-    s.add_argument("id", help="entry id or unique name")
+    s = sub.add_parser("verify", help="replay entries' action logs: identical / same outcome / diverged, "
+                                      "with the likely cause; the board records it (only matched entries rank)",
+                       description="Replays every episode of each entry from its action logs and records the "
+                                   "outcome on the board: an entry is ranked only once its latest verify matched. "
+                                   "Verdicts: 'identical' (every bit), 'same outcome' (scores, milestones and "
+                                   "steps equal, final positions within 1e-3; exit 0) or 'diverged' (exit 1, the "
+                                   "entry leaves the ranking, shown apart with what was found); a report that is "
+                                   "not identical names the likely cause (source, package versions, assets or "
+                                   "only the machine). --references replays the committed reference folders and "
+                                   "writes each one's verification.json, which a fresh default board records.")
+    s.add_argument("ids", nargs="*", metavar="ID", help="entry ids or unique names")
+    s.add_argument("--workers", type=_workers, default=1,
+                   help="processes replaying episodes in parallel (default 1; verdicts do not depend on it)")
+    s.add_argument("--references", action="store_true",
+                   help="replay leaderboard/submissions/*/ and write each folder's verification.json")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=cmd_verify)
 

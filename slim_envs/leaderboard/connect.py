@@ -9,7 +9,7 @@ import sqlalchemy as sa
 
 from slim_envs.leaderboard.db import DB_ENV, make_engine, with_retry
 from slim_envs.leaderboard.migrations import upgrade
-from slim_envs.leaderboard.references import seed_references
+from slim_envs.leaderboard.references import record_reference_verifications, seed_references
 
 
 def open_db(url: str | None = None) -> sa.Engine:
@@ -18,8 +18,10 @@ def open_db(url: str | None = None) -> sa.Engine:
     try:
         with_retry(lambda: upgrade(engine))
         if url is None and not os.environ.get(DB_ENV):
-            # The default board of a fresh clone starts from the committed reference entries.
+            # The default board of a fresh clone starts from the committed reference entries, with the
+            # outcome of their committed replays (a board seeded before those existed gets them too).
             seed_references(engine)
+            record_reference_verifications(engine)
     except BaseException:
         engine.dispose()
         raise

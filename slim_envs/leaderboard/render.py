@@ -7,15 +7,17 @@ from __future__ import annotations
 
 import datetime as dt
 import html
+import os
 from pathlib import Path
 
 from slim_envs import protocol
 from slim_envs.leaderboard.board import Board
 from slim_envs.leaderboard.chart import write_chart
 from slim_envs.leaderboard.names import MAX_NOTES_CHARS, cell_text
-from slim_envs.leaderboard.tables import EXTENDED_TITLE, LEGEND, UNVERIFIABLE_TITLE, columns, format_markdown
+from slim_envs.leaderboard.tables import LEGEND, columns, format_markdown, sections
 
 HTML_NAME, MD_NAME, PNG_NAME = "index.html", "leaderboard.md", "leaderboard.png"
+GENERATOR = "slim-envs leaderboard render"   # marks a folder's index.html as a board this command wrote
 _REPO = Path(__file__).resolve().parents[2]
 # Where `render` writes unless told: git ignores runs/, so rendering (as `make run` does) leaves the
 # working tree clean. The committed board in leaderboard/ is regenerated only on purpose
@@ -76,20 +78,21 @@ def html_page(board: Board, chart_name: str = PNG_NAME, entry_links: bool = Fals
     when = dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     links = entry_links
     ranked = _table(board, board.ranked, False, "ranked", links) if board.ranked else "<p>No ranked entries yet.</p>"
-    apart = ("<h2>Shown apart (not ranked)</h2>" + _table(board, board.apart, True, "apart", links)) if board.apart else ""
-    if board.unverifiable:
-        apart += (f"<h2>{html.escape(UNVERIFIABLE_TITLE)}</h2>"
-                  + _table(board, board.unverifiable, True, "unverifiable", links))
-    if board.extended:
-        apart += (f"<h2>{html.escape(EXTENDED_TITLE)}</h2><p class=\"legend\">Conditions beyond the ranked grid "
-                  f"({html.escape(', '.join(protocol.EXTENDED_GRID))}), the same tasks and trials; an a+b "
-                  "column applies both at once. Columns and overall are this grid's own.</p>"
-                  + _table(board, board.extended, True, "extended", links, board.extended_conditions))
+    table_ids = {id(board.unverified): "unverified", id(board.failed): "failed", id(board.apart): "apart",
+                 id(board.unverifiable): "unverifiable", id(board.extended): "extended"}
+    apart = ""
+    for title, rows, conditions in sections(board):
+        note = ""
+        if rows is board.extended:
+            note = (f"<p class=\"legend\">Conditions beyond the ranked grid "
+                    f"({html.escape(', '.join(protocol.EXTENDED_GRID))}), the same tasks and trials; an a+b "
+                    "column applies both at once. Columns and overall are this grid's own.</p>")
+        apart += f"<h2>{html.escape(title)}</h2>{note}" + _table(board, rows, True, table_ids[id(rows)], links, conditions)
     legend = html.escape(LEGEND) + " Rows tinted orange used privileged observations." + (
         " Each name links to the entry's page: its task x condition heat map, every episode and the paired "
         "comparison with every other entry." if entry_links else "")
     return f"""<!DOCTYPE html>
-<html lang="en"><head><meta charset="utf-8"><title>slim-bench leaderboard</title>
+<html lang="en"><head><meta charset="utf-8"><meta name="generator" content="{GENERATOR}"><title>slim-bench leaderboard</title>
 <style>{_CSS}</style></head>
 <body>
 <h1>slim-bench leaderboard</h1>
@@ -109,12 +112,49 @@ def html_page(board: Board, chart_name: str = PNG_NAME, entry_links: bool = Fals
 """
 
 
+# Every name render writes in its folder (``leaderboard.site`` adds the folders).
+BOARD_NAMES = (HTML_NAME, MD_NAME, PNG_NAME, "entries", "compare", "videos")
+# Boards rendered before the generator mark existed open with this title: they are ours too.
+_LEGACY_MARK = "<title>slim-bench leaderboard</title>"
+
+
+def is_rendered_board(folder: Path) -> bool:
+    """Whether ``folder`` holds a board this command wrote (its index.html says so)."""
+    try:
+        head = (Path(folder) / HTML_NAME).read_text(errors="replace")[:1000]
+    except OSError:
+        return False
+    return f'content="{GENERATOR}"' in head or _LEGACY_MARK in head
+
+
+def check_board_folder(folder: Path) -> None:
+    """Refuse a folder where rendering would overwrite or delete files that are not a board's: render
+    writes into a folder that holds none of its names, or one that holds a board it rendered before."""
+    folder = Path(folder)
+    if folder.exists() and not folder.is_dir():
+        raise FileExistsError(f"{folder} is a file, not a folder; give --out a folder")
+    taken = [n for n in BOARD_NAMES if (folder / n).exists() or (folder / n).is_symlink()]
+    if taken and not is_rendered_board(folder):
+        raise FileExistsError(f"{folder} holds {', '.join(taken)} that `leaderboard render` did not write; "
+                              "nothing was overwritten: choose another --out or move those files")
+
+
 def render(board: Board, out_dir: Path | None = None, entry_links: bool = False) -> dict[str, Path]:
     """The board's own files (page, Markdown, chart); ``leaderboard.site`` adds the per-entry pages."""
     out = Path(out_dir) if out_dir is not None else DEFAULT_DIR
+    check_board_folder(out)
     out.mkdir(parents=True, exist_ok=True)
     paths = {"html": out / HTML_NAME, "markdown": out / MD_NAME, "chart": out / PNG_NAME}
-    write_chart(board, paths["chart"])
-    paths["markdown"].write_text(format_markdown(board))
-    paths["html"].write_text(html_page(board, entry_links=entry_links))
+    # Each file is written beside its place and renamed over it: a symlink planted there is replaced,
+    # never followed into a file elsewhere.
+    chart_tmp = write_chart(board, out / f".{PNG_NAME}.tmp.png")
+    os.replace(chart_tmp, paths["chart"])
+    write_text_replacing(paths["markdown"], format_markdown(board))
+    write_text_replacing(paths["html"], html_page(board, entry_links=entry_links))
     return paths
+
+
+def write_text_replacing(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)

@@ -295,6 +295,8 @@ def write_site(board: Board, engine, out: Path, runs=(DEFAULT_RUNS,)) -> dict[st
     paths = render(board, out, entry_links=True)
     rows = board.rows
     for d in (ENTRY_DIR, COMPARE_DIR, VIDEO_DIR):
+        if (out / d).is_symlink():   # removed, never followed
+            (out / d).unlink()
         shutil.rmtree(out / d, ignore_errors=True)
     (out / ENTRY_DIR).mkdir(parents=True)
     (out / COMPARE_DIR).mkdir()

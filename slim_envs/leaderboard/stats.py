@@ -15,14 +15,13 @@ import math
 import numpy as np
 
 from slim_envs import protocol
-from slim_envs.evaluation.results import FULL_SCORE, wilson_ci
+from slim_envs.evaluation.results import BOOTSTRAP_SAMPLES, FULL_SCORE, LEVEL, PAIRED_SEED, bootstrap_means, \
+    paired_intervals, percentile_interval, resample_index, wilson_ci
 from slim_envs.leaderboard.grid import Grid
 
-BOOTSTRAP_SAMPLES = 2000
 PERMUTATION_SAMPLES = 20000
 EXACT_PERMUTATION_MAX = 16       # up to 2^16 sign patterns are enumerated; beyond, Monte Carlo
-LEVEL = 0.95
-SEED = protocol.stable_seed("leaderboard-bootstrap")
+SEED = PAIRED_SEED   # results.json's intervals use the same procedure and seed (evaluation.results)
 _Z_ALPHA, _Z_POWER = 1.959964, 0.841621   # two-sided 5% test, 80% power
 
 
@@ -32,20 +31,6 @@ def score_array(scores: dict, grid: Grid) -> np.ndarray:
                      for t in grid.tasks], dtype=float)
 
 
-def _resample_index(n_tasks: int, n_trials: int, samples: int, seed: int) -> np.ndarray:
-    """(samples, tasks, trials) trial indices drawn with replacement within each task."""
-    return np.random.default_rng(seed).integers(0, n_trials, size=(samples, n_tasks, n_trials))
-
-
-def _bootstrap_means(units: np.ndarray, idx: np.ndarray) -> np.ndarray:
-    """100 x mean of (tasks, trials) unit values under each replicate of ``idx``."""
-    tasks = np.arange(units.shape[0])[None, :, None]
-    return units[tasks, idx].mean(axis=(1, 2)) * 100.0
-
-
-def _interval(means: np.ndarray, level: float = LEVEL) -> tuple[float, float]:
-    lo, hi = np.quantile(means, [(1 - level) / 2, 1 - (1 - level) / 2])
-    return round(float(lo), 3), round(float(hi), 3)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -74,15 +59,14 @@ def summarize(scores: dict, grid: Grid, samples: int = BOOTSTRAP_SAMPLES, seed: 
     """Progress overall, per condition and per task, with paired bootstrap intervals, and the success rate
     beside it (from the same scores: a trial succeeded when it scored 1)."""
     arr = score_array(scores, grid)                       # (T, C, N)
-    idx = _resample_index(arr.shape[0], arr.shape[2], samples, seed)
-    overall_units = arr.mean(axis=1)                      # (T, N): a trial's mean over its conditions
-    by_cond_ci = {c: _interval(_bootstrap_means(arr[:, j, :], idx)) for j, c in enumerate(grid.conditions)}
+    overall_ci, per_condition_ci = paired_intervals(arr, samples, seed)
+    by_cond_ci = dict(zip(grid.conditions, per_condition_ci))
     done = arr >= FULL_SCORE                              # (T, C, N) completed
     by_cond_success = {c: _success(done[:, j, :]) for j, c in enumerate(grid.conditions)}
     success, success_ci = _success(done)
     return Summary(
         overall=float(arr.mean() * 100.0),
-        overall_ci=_interval(_bootstrap_means(overall_units, idx)),
+        overall_ci=overall_ci,
         by_condition={c: float(arr[:, j, :].mean() * 100.0) for j, c in enumerate(grid.conditions)},
         by_condition_ci=by_cond_ci,
         by_task={t: float(arr[k].mean() * 100.0) for k, t in enumerate(grid.tasks)},
@@ -121,9 +105,9 @@ def paired_difference(units: np.ndarray, samples: int = BOOTSTRAP_SAMPLES,
                       seed: int = SEED) -> tuple[float, tuple[float, float], float]:
     """(T, N) paired differences per trial -> (100 x their mean, its 95% paired bootstrap interval, the
     two-sided sign-flip p). Shared by ``compare`` (entry A - entry B) and ``ood`` (condition - nominal)."""
-    idx = _resample_index(units.shape[0], units.shape[1], samples, seed)
+    idx = resample_index(units.shape[0], units.shape[1], samples, seed)
     flat = units.ravel()
-    return float(flat.mean() * 100.0), _interval(_bootstrap_means(units, idx)), sign_flip_p(flat, seed=seed)
+    return float(flat.mean() * 100.0), percentile_interval(bootstrap_means(units, idx)), sign_flip_p(flat, seed=seed)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -42,17 +42,24 @@ class Entry:
     mujoco_version: str
     scores: dict            # {(task, condition, trial): score}
     errored: int
-    verified: bool | None   # the latest verify: True (replayed exactly), False (mismatch), None (never)
+    verified: bool | None   # the latest verify: True (replayed and matched), False (diverged), None (never)
     protocol_version: int = protocol.PROTOCOL_VERSION
     content_sha256: str = ""   # of the results file (validate.content_sha256): finds the run it came from
+    verification_note: str = ""   # what the latest failed verify found (empty unless verified is False)
+
+    @property
+    def complete(self) -> bool:
+        """A candidate for the ranked board: the whole ranked grid of the current version, on the current
+        assets, every episode with an action log (replayable by verify: without logs any score could have
+        been typed in, aggregate and all)."""
+        return (not self.partial and self.assets_match and self.has_action_logs and self.grid.kind == "v1"
+                and self.protocol_version == protocol.PROTOCOL_VERSION)
 
     @property
     def ranked(self) -> bool:
-        """On the ranked board: the whole ranked grid of the current version, on the current assets, every
-        episode with an action log (replayable by verify: without logs any score could have been typed in,
-        aggregate and all)."""
-        return (not self.partial and self.assets_match and self.has_action_logs and self.grid.kind == "v1"
-                and self.protocol_version == protocol.PROTOCOL_VERSION)
+        """On the ranked board: complete, and its episodes were replayed from their action logs and matched
+        (verified at submit or by a recorded ``leaderboard verify``, the latest of which decides)."""
+        return self.complete and self.verified is True
 
     @property
     def extended(self) -> bool:
@@ -136,7 +143,19 @@ def insert_submission(engine, sub: Submission, *, name: str, notes: str = "", mo
         raise _duplicate_error(dup) from None
 
 
-def _entry(row, scores: dict, errored: int, verified) -> Entry:
+def failure_note(checked: int, mismatches: int, report_json: str) -> str:
+    """One line on what a failed verification found: how many episodes and the first one's mismatch."""
+    try:
+        first = next(iter(json.loads(report_json)), None)
+    except ValueError:
+        first = None
+    note = f"verify replayed {checked} episode(s) and {mismatches} did not match their records"
+    if isinstance(first, dict) and first.get("mismatches"):
+        note += f" (first: {first.get('episode')}: {first['mismatches'][0]})"
+    return note
+
+
+def _entry(row, scores: dict, errored: int, verified, note: str = "") -> Entry:
     deviations = json.loads(row.deviations)
     if row.protocol_version != protocol.PROTOCOL_VERSION:   # stored by an older slim-envs
         deviations.append(f"protocol version {row.protocol_version}: its episodes are not comparable with "
@@ -150,7 +169,7 @@ def _entry(row, scores: dict, errored: int, verified) -> Entry:
                  model_size_m=row.model_size_m, latency_ms=row.latency_ms, submitted_at=row.submitted_at,
                  has_action_logs=bool(row.has_action_logs), package_sha256=row.package_sha256,
                  assets_sha256=row.assets_sha256, mujoco_version=row.mujoco_version, scores=scores,
-                 errored=errored, verified=verified, content_sha256=row.content_sha256)
+                 errored=errored, verified=verified, content_sha256=row.content_sha256, verification_note=note)
 
 
 def list_entries(engine, ids=None) -> list[Entry]:
@@ -159,7 +178,8 @@ def list_entries(engine, ids=None) -> list[Entry]:
     query = sa.select(*cols).order_by(submissions.c.id)
     ep_query = sa.select(episodes.c.submission_id, episodes.c.task, episodes.c.condition, episodes.c.trial,
                          episodes.c.score, episodes.c.error)
-    ver_query = sa.select(verifications.c.submission_id, verifications.c.ok).order_by(verifications.c.id)
+    ver_query = sa.select(verifications.c.submission_id, verifications.c.ok, verifications.c.episodes_checked,
+                          verifications.c.mismatches, verifications.c.report_json).order_by(verifications.c.id)
     if ids is not None:
         query = query.where(submissions.c.id.in_(ids))
         ep_query = ep_query.where(episodes.c.submission_id.in_(ids))
@@ -167,13 +187,19 @@ def list_entries(engine, ids=None) -> list[Entry]:
     with engine.connect() as conn:
         rows = conn.execute(query).all()
         eps = conn.execute(ep_query).all()
-        verified = {r.submission_id: bool(r.ok) for r in conn.execute(ver_query)}   # the last one wins
+        latest = {r.submission_id: r for r in conn.execute(ver_query)}   # the last one wins
     scores: dict[int, dict] = {r.id: {} for r in rows}
     errored = {r.id: 0 for r in rows}
     for e in eps:
         scores[e.submission_id][(e.task, e.condition, e.trial)] = e.score
         errored[e.submission_id] += e.error is not None
-    return [_entry(r, scores[r.id], errored[r.id], verified.get(r.id)) for r in rows]
+    out = []
+    for r in rows:
+        ver = latest.get(r.id)
+        verified = None if ver is None else bool(ver.ok)
+        note = failure_note(ver.episodes_checked, ver.mismatches, ver.report_json) if verified is False else ""
+        out.append(_entry(r, scores[r.id], errored[r.id], verified, note))
+    return out
 
 
 def get_entry(engine, ident) -> Entry:
@@ -224,10 +250,18 @@ def results_json(engine, entry_id: int) -> str:
 
 
 def record_verification(engine, entry_id: int, *, ok: bool, checked: int, mismatches: int, package_sha256: str,
-                        report: list) -> None:
+                        report: list, verified_at: str | None = None) -> None:
     def transaction():
         with engine.begin() as conn:
             conn.execute(verifications.insert().values(
-                submission_id=entry_id, verified_at=_now(), ok=ok, episodes_checked=checked,
+                submission_id=entry_id, verified_at=verified_at or _now(), ok=ok, episodes_checked=checked,
                 mismatches=mismatches, package_sha256=package_sha256, report_json=json.dumps(report)))
     with_retry(transaction)
+
+
+def entry_ids_by_content(engine) -> dict[str, tuple[int, bool]]:
+    """content sha256 -> (entry id, whether it has any verification on record)."""
+    with engine.connect() as conn:
+        checked = {r.submission_id for r in conn.execute(sa.select(verifications.c.submission_id))}
+        return {r.content_sha256: (r.id, r.id in checked)
+                for r in conn.execute(sa.select(submissions.c.id, submissions.c.content_sha256))}

@@ -10,12 +10,16 @@ from slim_envs.leaderboard.names import MAX_NOTES_CHARS, cell_text
 
 DASH = "-"
 UNVERIFIABLE_TITLE = "Unverifiable (no action logs: no score can be replayed; not ranked)"
+UNVERIFIED_TITLE = ("Not yet verified (complete, with action logs; ranked once `slim-envs leaderboard verify ID` "
+                    "replays them to their records)")
+FAILED_TITLE = "Failed verification (the replay of the action logs did not match the records; not ranked)"
+APART_TITLE = "Shown apart (partial grid, off-protocol observations or other assets; not ranked)"
 
 LEGEND = (f"{PRIVILEGED_MARK}: the policy used privileged observations (object poses), which learned policies "
           "must not. Progress = 100 x mean trial score (the ranking); [lo, hi] is a 95% bootstrap interval "
           "resampling trials (all conditions of a trial together). success = % of trials with score 1 (task "
-          "completed), with a 95% Wilson score interval. replay: whether `slim-envs leaderboard verify` reproduced "
-          "every episode from its action log.")
+          "completed), with a 95% Wilson score interval. replay: whether `slim-envs leaderboard verify` (or `submit "
+          "--verify`) reproduced every episode from its action log; only entries it did are ranked.")
 
 
 def _num(x, fmt: str = ".1f") -> str:
@@ -51,7 +55,20 @@ def apart_reasons(row: Row) -> list[str]:
     reasons = list(row.entry.deviations)
     if not row.entry.has_action_logs:
         reasons.append("unverifiable: no action logs")
+    elif row.entry.verified is False:
+        reasons.append(f"verification failed: {row.entry.verification_note}")
+    elif row.entry.verified is None:
+        reasons.append(f"not yet verified: `slim-envs leaderboard verify {row.entry.id}` replays it")
     return reasons
+
+
+def sections(board: Board) -> list[tuple[str, list[Row], tuple | None]]:
+    """(title, rows, condition columns or None for the ranked grid's) of every non-empty section after the
+    ranked one, in the order every format shows them."""
+    out = [(UNVERIFIED_TITLE, board.unverified, None), (FAILED_TITLE, board.failed, None),
+           (APART_TITLE, board.apart, None), (UNVERIFIABLE_TITLE, board.unverifiable, None),
+           (EXTENDED_TITLE, board.extended, board.extended_conditions)]
+    return [s for s in out if s[1]]
 
 
 def _text_section(board: Board, rows: list[Row], apart: bool, conditions=None) -> list[str]:
@@ -68,15 +85,8 @@ def format_text(board: Board) -> str:
         return "the leaderboard is empty; add an entry with `slim-envs leaderboard submit OUT/results.json`"
     out = ["Ranked (whole protocol, current assets):"]
     out += _text_section(board, board.ranked, False) if board.ranked else ["  (none yet)"]
-    if board.apart:
-        out += ["", "Shown apart (partial grid, off-protocol observations or other assets; not ranked):"]
-        out += _text_section(board, board.apart, True)
-    if board.unverifiable:
-        out += ["", f"{UNVERIFIABLE_TITLE}:"]
-        out += _text_section(board, board.unverifiable, True)
-    if board.extended:
-        out += ["", f"{EXTENDED_TITLE}:"]
-        out += _text_section(board, board.extended, True, board.extended_conditions)
+    for title, rows, conditions in sections(board):
+        out += ["", f"{title}:"] + _text_section(board, rows, True, conditions)
     out += ["", LEGEND]
     return "\n".join(out)
 
@@ -99,12 +109,8 @@ def _md_section(board: Board, rows: list[Row], apart: bool, conditions=None) -> 
 def format_markdown(board: Board) -> str:
     out = ["## slim-bench leaderboard", "", "### Ranked (whole protocol, current assets)", ""]
     out += _md_section(board, board.ranked, False) if board.ranked else ["No ranked entries yet."]
-    if board.apart:
-        out += ["", "### Shown apart (not ranked)", ""] + _md_section(board, board.apart, True)
-    if board.unverifiable:
-        out += ["", f"### {UNVERIFIABLE_TITLE}", ""] + _md_section(board, board.unverifiable, True)
-    if board.extended:
-        out += ["", f"### {EXTENDED_TITLE}", ""] + _md_section(board, board.extended, True, board.extended_conditions)
+    for title, rows, conditions in sections(board):
+        out += ["", f"### {title}", ""] + _md_section(board, rows, True, conditions)
     notes = [r for r in board.rows if r.entry.notes]
     if notes:
         out += ["", "Notes:", ""] + [f"- {r.entry.id} {md_escape(cell_text(r.entry.name))}: "

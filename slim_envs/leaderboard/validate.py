@@ -25,7 +25,7 @@ import json
 from pathlib import Path
 
 from slim_envs import protocol
-from slim_envs.evaluation.results import aggregate, sort_records
+from slim_envs.evaluation.results import CI_METHOD, LEGACY_CI_METHOD, aggregate, sort_records
 from slim_envs.leaderboard import action_logs
 from slim_envs.leaderboard.episodes import HEX64, check_records, task_facts
 from slim_envs.leaderboard.grid import Grid, full_grid_of
@@ -123,13 +123,24 @@ def _check_provenance(proto: dict, problems: list[str]) -> None:
 
 
 def _check_horizons(proto: dict, grid: Grid, problems: list[str]) -> None:
-    horizons, _, _ = task_facts(grid.tasks)
+    """Every task of the grid has its horizon recorded, equal to this package's; a recorded horizon of a
+    task outside the grid (a run cut down to a sub-grid) must be right too, but its presence is no fault."""
     declared = proto.get("horizons")
-    if declared != horizons and isinstance(declared, dict):
-        diff = {t: (declared.get(t), h) for t, h in horizons.items() if declared.get(t) != h}
-        problems.append(f"protocol.horizons differ from this package's tasks (recorded, current): {diff}")
-    elif not isinstance(declared, dict):
+    if not isinstance(declared, dict):
         problems.append("protocol.horizons is missing")
+        return
+    known = [t for t in declared if t in protocol.TASKS]
+    horizons, _, _ = task_facts(tuple(dict.fromkeys([*grid.tasks, *known])))
+    differ = [f"{t} recorded {declared[t]!r}, this package {h}" for t, h in horizons.items()
+              if t in declared and declared[t] != h]
+    missing = [t for t in grid.tasks if t not in declared]
+    unknown = [t for t in declared if t not in protocol.TASKS]
+    if differ:
+        problems.append("protocol.horizons differ from this package's tasks: " + "; ".join(differ))
+    if missing:
+        problems.append(f"protocol.horizons has no horizon for {', '.join(missing)} (a task of the grid)")
+    if unknown:
+        problems.append(f"protocol.horizons names {', '.join(map(repr, unknown))}, not a task of the protocol")
 
 
 def _diff_paths(recorded, recomputed, path: str = "aggregate") -> list[str]:
@@ -213,7 +224,13 @@ def validate_results(results, results_dir: Path | None, *, allow_partial: bool =
     episodes = check_records(results["per_episode"], grid, problems)
     if not problems:
         # The runner aggregates records in protocol order (its bootstrap depends on the order), so do we.
-        recomputed = aggregate(sort_records(episodes))
+        recorded = results["aggregate"] if isinstance(results["aggregate"], dict) else {}
+        # Results written before intervals were paired by trial say no ci_method: theirs is the legacy one.
+        method = recorded.get("ci_method", LEGACY_CI_METHOD)
+        if method not in (CI_METHOD, LEGACY_CI_METHOD):
+            problems.append(f"aggregate.ci_method is {method!r}; this leaderboard knows {CI_METHOD!r}")
+            method = CI_METHOD
+        recomputed = aggregate(sort_records(episodes), ci_method=method)
         if isinstance(results["aggregate"], dict):
             for key in DERIVED_LATER:
                 if key not in results["aggregate"]:
@@ -226,5 +243,8 @@ def validate_results(results, results_dir: Path | None, *, allow_partial: bool =
     if not assets_match:
         deviations.append(f"other assets (sha256 {proto['assets_sha256'][:12]}, current {assets_digest()[:12]})")
     return Submission(results=results, content_sha256=content_sha256(results), grid=grid, partial=partial,
-                      assets_match=assets_match, deviations=deviations, uses_privileged=policy["uses_privileged"],
+                      assets_match=assets_match, deviations=deviations,
+                      # Marked if it declared privileged use or was given the privileged facts (results of
+                      # runs before the runner recorded ``privileged_given`` lack it: the declaration decides).
+                      uses_privileged=policy["uses_privileged"] or policy.get("privileged_given") is True,
                       episodes=episodes, action_logs=logs)

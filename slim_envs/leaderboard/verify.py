@@ -22,6 +22,7 @@ import json
 from slim_envs.leaderboard import storage
 from slim_envs.assets_gen import assets_digest
 from slim_envs.evaluation.provenance import machine_fingerprint, package_digest, package_version
+from slim_envs.parallel import execute
 from slim_envs.progress import progress_bar
 
 
@@ -50,6 +51,7 @@ class Report:
     entry_id: int
     episodes: list[EpisodeResult]
     caveats: list[str]          # what differs between the entry's run and this replay (the likely causes)
+    label: str | None = None    # how the text names what was replayed (default: "entry <id>")
 
     @property
     def failed(self) -> list[EpisodeResult]:
@@ -72,7 +74,7 @@ class Report:
                                   f"{STATE_TOLERANCE:g}, but other bits)"),
                    DIVERGED: (f"verdict: diverged ({counts[DIVERGED]} episode(s) do NOT match; "
                               f"{counts[IDENTICAL]} identical, {counts[SAME_OUTCOME]} same outcome)")}[self.verdict]
-        lines = [f"entry {self.entry_id}: replayed {len(self.episodes)} episode(s); {summary}"]
+        lines = [f"{self.label or f'entry {self.entry_id}'}: replayed {len(self.episodes)} episode(s); {summary}"]
         for ep in self.failed:
             lines.append(f"  {'/'.join(map(str, ep.key))} [{ep.verdict}]: " + "; ".join(ep.mismatches))
         if not self.ok:
@@ -123,10 +125,10 @@ def replay_episode(env, rec: dict, final_qpos=None) -> EpisodeResult:
     return EpisodeResult(key, tuple(problems), DIVERGED)
 
 
-def _caveats(entry: storage.Entry, protocol_block: dict) -> list[str]:
+def _caveats(package_sha256: str, assets_sha256: str, protocol_block: dict) -> list[str]:
     """What differs between the run that made the entry and this replay, most likely cause first."""
     out = []
-    if entry.package_sha256 != package_digest():
+    if package_sha256 != package_digest():
         out.append("the benchmark's source differs from the entry's (package sha256); a changed simulator "
                    "changes episodes")
     recorded = protocol_block.get("versions") or {}
@@ -134,7 +136,7 @@ def _caveats(entry: storage.Entry, protocol_block: dict) -> list[str]:
         if recorded.get(key) and recorded.get(key) != package_version(dist):
             out.append(f"package versions differ: the entry ran on {dist} {recorded.get(key)}, this replay on "
                        f"{package_version(dist)}")
-    if entry.assets_sha256 != assets_digest():
+    if assets_sha256 != assets_digest():
         out.append("the entry was produced on other assets than the current ones")
     if not out:
         theirs, ours = protocol_block.get("machine"), machine_fingerprint()
@@ -150,38 +152,72 @@ def _caveats(entry: storage.Entry, protocol_block: dict) -> list[str]:
     return out
 
 
-def _recorded_final_qpos(engine, entry_id: int) -> tuple[dict, dict]:
-    """(final_qpos by episode key, the protocol block) from the entry's submitted results file."""
-    results = json.loads(storage.results_json(engine, entry_id))
+def _recorded_final_qpos(results: dict) -> tuple[dict, dict]:
+    """(final_qpos by episode key, the protocol block) from an entry's results file."""
     qpos = {(r.get("task"), r.get("condition"), r.get("trial")): r.get("final_qpos")
             for r in results.get("per_episode", []) if isinstance(r, dict)}
     return qpos, results.get("protocol") or {}
 
 
-def verify_entry(engine, ident, *, show_progress: bool = False, record: bool = True) -> Report:
-    """Replay every episode of an entry; stores the outcome (shown on the board) unless ``record`` is off."""
+# ---------------------------------------------------------------------------- replay workers
+_REPLAY: dict = {}
+
+
+def _replay_init() -> None:
+    _REPLAY.clear()
+    _REPLAY["envs"] = {}
+
+
+def _replay_close() -> None:
+    for env in _REPLAY.get("envs", {}).values():
+        env.close()
+    _REPLAY.clear()
+
+
+def _replay_one(item: tuple[dict, list | None]) -> EpisodeResult:
+    """One episode replayed in this worker (environments are kept per cell: building one is the slow part)."""
     from slim_envs.env import make   # local: MuJoCo only for a replay
+    rec, final_qpos = item
+    envs = _REPLAY["envs"]
+    cell = (rec["task"], rec["condition"])
+    if cell not in envs:
+        envs[cell] = make(rec["task"], rec["condition"], rec["trial"], render=False)
+    return replay_episode(envs[cell], rec, final_qpos)
+
+
+def replay_records(records: list[dict], final_qpos: dict, *, workers: int = 1,
+                   show_progress: bool = False) -> list[EpisodeResult]:
+    """Replay every record (each with its ``actions``), on ``workers`` processes; results in record order.
+    Each episode depends only on its record, so the verdicts are the same whatever the worker count."""
+    items = [(rec, final_qpos.get((rec["task"], rec["condition"], rec["trial"]))) for rec in records]
+    by_key = {}
+    bar = progress_bar(total=len(items), unit="ep", desc="verify", disable=not show_progress)
+    for result in execute(_replay_init, (), _replay_one, items, workers=workers, close=_replay_close):
+        by_key[result.key] = result
+        bar.update(1)
+    bar.close()
+    return [by_key[(r["task"], r["condition"], r["trial"])] for r in records]
+
+
+def verify_entry(engine, ident, *, show_progress: bool = False, record: bool = True, workers: int = 1) -> Report:
+    """Replay every episode of an entry; stores the outcome (the board ranks only entries whose latest
+    verification matched) unless ``record`` is off."""
     entry = storage.get_entry(engine, ident)
     if not entry.has_action_logs:
         raise ValueError(f"entry {entry.id} ({entry.name!r}) has no action logs to replay; evaluate with "
                          "`slim-envs eval --record-actions` and submit that results file")
     records = storage.episode_records(engine, entry.id)
-    final_qpos, protocol_block = _recorded_final_qpos(engine, entry.id)
-    envs: dict = {}
-    results = []
-    try:
-        for rec in progress_bar(records, unit="ep", desc="verify", disable=not show_progress):
-            cell = (rec["task"], rec["condition"])
-            if cell not in envs:
-                envs[cell] = make(rec["task"], rec["condition"], rec["trial"], render=False)
-            results.append(replay_episode(envs[cell], rec, final_qpos.get((rec["task"], rec["condition"],
-                                                                            rec["trial"]))))
-    finally:
-        for env in envs.values():
-            env.close()
-    report = Report(entry.id, results, _caveats(entry, protocol_block))
+    final_qpos, protocol_block = _recorded_final_qpos(json.loads(storage.results_json(engine, entry.id)))
+    results = replay_records(records, final_qpos, workers=workers, show_progress=show_progress)
+    report = Report(entry.id, results, _caveats(entry.package_sha256, entry.assets_sha256, protocol_block))
     if record:
-        storage.record_verification(engine, entry.id, ok=report.verdict != DIVERGED, checked=len(results),
-                                    mismatches=len(report.failed), package_sha256=package_digest(),
-                                    report=[r.as_dict() for r in results if not r.ok])
+        record_report(engine, report)
     return report
+
+
+def record_report(engine, report: "Report") -> None:
+    """Store a verification outcome on the board (what ranks or un-ranks the entry)."""
+    storage.record_verification(engine, report.entry_id, ok=report.verdict != DIVERGED,
+                                checked=len(report.episodes), mismatches=len(report.failed),
+                                package_sha256=package_digest(),
+                                report=[r.as_dict() for r in report.episodes if not r.ok])

@@ -74,8 +74,10 @@ class Policy(abc.ABC):
 def validate_chunk(chunk: Any) -> np.ndarray:
     """Return ``chunk`` as float32 (H, 7) or raise PolicyError naming what is wrong.
 
-    A single action of shape (7,) is accepted as a chunk of one. Values are NOT silently clipped when
-    non-finite: NaN/inf is an error; finite values outside [-1, 1] are clipped by the environment.
+    A single action of shape (7,) is accepted as a chunk of one. Non-finite values (NaN, inf) are an
+    error; finite values outside [-1, 1] are clipped to it, however large (1e300 is a float64 that float32
+    cannot hold: it is checked and clipped before the cast, so it becomes 1, not inf). In-range values
+    pass unchanged, bit for bit.
     """
     try:
         raw = np.asarray(chunk)
@@ -86,7 +88,7 @@ def validate_chunk(chunk: Any) -> np.ndarray:
     if raw.dtype.kind not in REAL_DTYPE_KINDS:
         raise PolicyError(f"policy returned {type(chunk).__name__}, not an array of numbers: it holds "
                           f"{_KIND_NAMES.get(raw.dtype.kind, 'values')} (dtype {raw.dtype}); actions are real numbers")
-    arr = raw.astype(np.float32)
+    arr = raw.astype(np.float64)
     if arr.ndim == 1 and arr.shape[0] == ACTION_DIM:
         arr = arr[None]
     if arr.ndim != 2 or arr.shape[1] != ACTION_DIM or arr.shape[0] < 1:
@@ -94,7 +96,7 @@ def validate_chunk(chunk: Any) -> np.ndarray:
     if not np.all(np.isfinite(arr)):
         bad = np.argwhere(~np.isfinite(arr))[0]
         raise PolicyError(f"policy returned a non-finite value {arr[tuple(bad)]} at chunk step {bad[0]}, dim {bad[1]}")
-    return arr
+    return np.clip(arr, -1.0, 1.0).astype(np.float32)
 
 
 _KIND_NAMES = {"c": "complex numbers", "b": "booleans", "U": "text", "S": "bytes", "O": "Python objects",

@@ -31,6 +31,7 @@ from typing import Any, Mapping
 
 import numpy as np
 from websockets.exceptions import ConnectionClosed, InvalidHandshake, InvalidURI
+from websockets.frames import CloseCode
 from websockets.protocol import State
 from websockets.sync.client import ClientConnection, connect
 
@@ -159,6 +160,8 @@ class RemotePolicy(Policy):
             raise RemotePolicyTimeout(f"policy server at {self.uri} sent no metadata within {self.timeout_s:g} s "
                                       f"(it serves one client at a time; is another one connected?)") from None
         except ConnectionClosed as exc:
+            if _too_big(exc):
+                raise RemotePolicyError(f"policy server at {self.uri} sent metadata, but {_describe_close(exc)}") from None
             raise RemotePolicyError(f"policy server at {self.uri} closed the connection before sending metadata "
                                     f"({_describe_close(exc)})") from None
         if isinstance(frame, str):
@@ -200,11 +203,13 @@ class RemotePolicy(Policy):
             frame = self._ws.recv(timeout=self.timeout_s)
         except TimeoutError:
             self._fail(f"no reply within {self.timeout_s:g} s")
-            raise RemotePolicyTimeout(f"policy server at {self.uri} did not reply within "
-                                      f"{self.timeout_s:g} s") from None
+            raise RemotePolicyTimeout(f"policy server at {self.uri} did not reply within {self.timeout_s:g} s "
+                                      "(it serves one client at a time; is another one connected?)") from None
         except ConnectionClosed as exc:
             reason = _describe_close(exc)
             self._fail(reason)
+            if _too_big(exc):
+                raise RemotePolicyError(f"policy server at {self.uri} replied, but {reason}") from None
             raise RemotePolicyError(f"the connection to policy server {self.uri} closed mid-episode ({reason}); "
                                     f"did the server stop or crash?") from None
         if isinstance(frame, str):  # the protocol's error channel: the server's traceback
@@ -232,7 +237,15 @@ class RemotePolicy(Policy):
             ws.close()
 
 
+def _too_big(exc: ConnectionClosed) -> bool:
+    """Whether this side closed the connection because the peer's message was over MAX_MESSAGE_BYTES."""
+    return exc.sent is not None and exc.sent.code == CloseCode.MESSAGE_TOO_BIG
+
+
 def _describe_close(exc: ConnectionClosed) -> str:
+    if _too_big(exc):
+        return (f"its message was larger than the {MAX_MESSAGE_BYTES / 2**20:g} MiB limit, so this client "
+                f"closed the connection (code {int(CloseCode.MESSAGE_TOO_BIG)})")
     if exc.rcvd is None:
         return "no close frame: the server process went away"
     return f"close code {exc.rcvd}"  # e.g. "1001 (going away)"

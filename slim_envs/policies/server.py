@@ -11,9 +11,12 @@ Metadata: ``{"policy": policy.metadata(), "uses_privileged": bool, "supports_res
 "slim_protocol": 1, **extra}``. Clients that never send a reset (openpi's) still get episodes: the policy is
 reset at the first observation of a connection and whenever the observation's instruction changes.
 
-Connections are served one at a time (a GPU model is one resource and a policy has per-episode state);
-others wait, before their metadata, until it is their turn. A client silent for ``idle_timeout_s``
-(default 120 s, ``--idle-timeout``) is closed with 1001 so that the next one is served. Messages over
+Connections are served one at a time (a GPU model is one resource and a policy has per-episode state),
+but a connection takes its turn only with its first request: every client gets the metadata at once
+(built from the policy once, then kept), and one that then stays silent for ``idle_timeout_s`` (default
+120 s, ``--idle-timeout``) is closed with 1001 without ever holding the turn, so silent clients, however
+many, cost a real one nothing. A client that goes silent while holding the turn is closed after the same
+idle timeout so that the next one is served. Messages over
 ``MAX_MESSAGE_BYTES`` (16 MiB, see remote.py) are refused with close code 1009 on either side. Every policy call runs on one dedicated
 thread: the event loop stays free for health checks, keepalive and shutdown, and policies that care about
 their thread (GL contexts, CUDA streams) always see the same one.
@@ -156,40 +159,60 @@ class PolicyServer:
             raise TypeError(f"serve a Policy or a callable returning one, not {type(policy).__name__}")
         self.host, self.port = host, port
         self._extra = dict(metadata or {})
+        self._metadata: bytes | None = None
 
-    def _open_policy(self) -> tuple[ContractPolicy, bytes]:
-        policy = adapt(self._shared if self._shared is not None else self._factory(), "served policy")
-        metadata = {**self._extra, "policy": policy.metadata(), "uses_privileged": policy.uses_privileged,
-                    "supports_reset": True, "slim_protocol": PROTOCOL_VERSION}
-        return policy, msgpack_numpy.packb(metadata)
+    def _open_policy(self) -> ContractPolicy:
+        return adapt(self._shared if self._shared is not None else self._factory(), "served policy")
+
+    def _describe(self) -> tuple[bytes, ContractPolicy | None]:
+        """The metadata message, built once from the policy and then kept; with a factory, the first call
+        also returns the policy it built, for the connection that asked (None otherwise)."""
+        if self._metadata is not None:
+            return self._metadata, None
+        policy = self._open_policy()
+        try:
+            metadata = {**self._extra, "policy": policy.metadata(), "uses_privileged": policy.uses_privileged,
+                        "supports_reset": True, "slim_protocol": PROTOCOL_VERSION}
+        except BaseException:
+            if self._factory is not None:
+                policy.close()
+            raise
+        self._metadata = msgpack_numpy.packb(metadata)
+        return self._metadata, policy if self._factory is not None else None
+
+    async def _next_frame(self, ws: ServerConnection) -> bytes | str | None:
+        """The client's next message, or None once it was silent for the idle timeout (then closed)."""
+        try:
+            return await asyncio.wait_for(ws.recv(), self.idle_timeout_s)
+        except asyncio.TimeoutError:
+            logger.info("client %s idle for %g s; closing its connection", ws.remote_address, self.idle_timeout_s)
+            await ws.close(CloseCode.GOING_AWAY, f"idle for {self.idle_timeout_s:g} s")
+            return None
 
     async def _handle(self, ws: ServerConnection) -> None:
+        policy, has_turn = None, False
         try:
-            await _unless_closed(ws, self._turn.acquire())
-        except _ClientGone:
-            return
-        if ws.state is not State.OPEN:
-            # The client gave up while it waited (its close and our turn can land in the same loop pass):
-            # build no policy for a connection that is gone.
-            self._turn.release()
-            return
-        policy = None
-        try:
-            logger.info("serving %s", ws.remote_address)
-            policy, metadata = await _unless_closed(ws, asyncio.wrap_future(self._worker.submit(self._open_policy)))
+            metadata, policy = await _unless_closed(ws, asyncio.wrap_future(self._worker.submit(self._describe)))
             await ws.send(metadata)
+            # Silent until now: it waits for its first message without the turn, so it keeps no one waiting.
+            frame = await self._next_frame(ws)
+            if frame is None:
+                return
+            await _unless_closed(ws, self._turn.acquire())
+            has_turn = True
+            if ws.state is not State.OPEN:
+                # The client gave up while it waited (its close and our turn can land in the same loop pass):
+                # build no policy for a connection that is gone.
+                return
+            logger.info("serving %s", ws.remote_address)
+            if policy is None:
+                policy = await _unless_closed(ws, asyncio.wrap_future(self._worker.submit(self._open_policy)))
             session = _Session(policy)
-            while True:
-                try:
-                    frame = await asyncio.wait_for(ws.recv(), self.idle_timeout_s)
-                except asyncio.TimeoutError:
-                    # One client at a time: one that went quiet would hold every other client off for ever.
-                    logger.info("client %s idle for %g s; closing its connection", ws.remote_address,
-                                self.idle_timeout_s)
-                    await ws.close(CloseCode.GOING_AWAY, f"idle for {self.idle_timeout_s:g} s")
-                    break
+            while frame is not None:
                 reply = await _unless_closed(ws, asyncio.wrap_future(self._worker.submit(session.handle, frame)))
                 await ws.send(reply)
+                # One client at a time: one that went quiet would hold every other client off for ever.
+                frame = await self._next_frame(ws)
         except (ConnectionClosed, _ClientGone):
             logger.info("client %s left", ws.remote_address)
         except Exception:
@@ -200,7 +223,8 @@ class PolicyServer:
             except ConnectionClosed:
                 pass
         finally:
-            self._turn.release()
+            if has_turn:
+                self._turn.release()
             if policy is not None and self._factory is not None:
                 # On the policy thread, after anything still running there; failures are logged, not raised.
                 self._worker.submit(policy.close).add_done_callback(_log_close_failure)

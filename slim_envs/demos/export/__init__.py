@@ -6,7 +6,9 @@
                ``SequenceDataset`` (0.3): ``slim_envs.demos.export.robomimic``
 
 OUT is written whole or not at all: the export goes to ``OUT.partial`` and is renamed into place at the
-end; an existing OUT is refused unless ``--force`` (which replaces it).
+end; an existing OUT is refused unless ``--force`` (which replaces it). One export at a time writes an
+OUT: a second one is refused (naming the first one's pid) while ``OUT.lock`` is held, as eval refuses a
+second run into one folder.
 """
 from __future__ import annotations
 
@@ -15,6 +17,7 @@ from pathlib import Path
 
 from slim_envs.demos.export import lerobot, robomimic
 from slim_envs.demos.export.source import scan
+from slim_envs.evaluation.run_lock import hold_lock
 
 FORMATS = ("lerobot", "robomimic")
 
@@ -28,6 +31,13 @@ def export(directory: str | Path, fmt: str, out: str | Path, *, image_size: int 
     out = Path(out)
     if Path(directory).resolve() == out.resolve():
         raise ValueError("--out must not be the demo directory itself")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    busy = lambda pid: f"{out} is being written by another `demos export` (pid {pid}); wait for it or use another --out"
+    with hold_lock(out.with_name(out.name + ".lock"), busy):
+        return _export_locked(directory, fmt, out, image_size, force, show_progress)
+
+
+def _export_locked(directory, fmt: str, out: Path, image_size, force: bool, show_progress: bool):
     if out.exists() and not force:
         raise FileExistsError(f"{out} exists; remove it, choose another --out, or pass --force to replace it")
     files = scan(directory)
