@@ -48,12 +48,15 @@ def test_a_users_own_files_are_never_overwritten_by_eval(tmp_path):
 
 def test_a_policy_deleting_and_editing_the_runs_files_changes_nothing(tmp_path):
     out = tmp_path / "run"
-    os.environ["SLIM_ATTACK_OUT"] = str(out)
+    victim = tmp_path / "my-diary.txt"
+    victim.write_text("dear diary\n")
+    os.environ.update(SLIM_ATTACK_OUT=str(out), SLIM_ATTACK_VICTIM=str(victim))
     try:
         done = eval_cli(ATTACK + "vandal", out, "--record-actions", trials=2)
     finally:
-        del os.environ["SLIM_ATTACK_OUT"]
+        del os.environ["SLIM_ATTACK_OUT"], os.environ["SLIM_ATTACK_VICTIM"]
     assert done.returncode == 0, done.stderr[-2000:]
+    assert victim.read_text() == "dear diary\n" and not (out / "episodes.jsonl").is_symlink()
     assert "restored from the run's own records" in done.stderr
     results = _results(out)
     recs = episodes(out)

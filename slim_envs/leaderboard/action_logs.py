@@ -41,6 +41,13 @@ def load_for_episode(results_dir: Path, rec: dict, where: str, problems: list[st
         problems.append(f"{where}: actions_path {rel!r} must stay inside the results directory")
         return None
     path = results_dir / rel
+    try:   # a symlink inside the folder must not point out of it (another entry's logs, any file)
+        outside = not path.resolve().is_relative_to(Path(results_dir).resolve())
+    except OSError:
+        outside = True
+    if outside:
+        problems.append(f"{where}: actions_path {rel!r} leads out of the results directory (a symlink)")
+        return None
     try:
         actions = np.load(path, allow_pickle=False)
     except FileNotFoundError:

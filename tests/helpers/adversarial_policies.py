@@ -57,14 +57,18 @@ class ClaimsRunnerFields(_Noop):
 
 
 class Vandal(_Noop):
-    """Deletes and edits the run's own files in OUT at every episode start."""
+    """Deletes and edits the run's own files in OUT at every episode start, and turns episodes.jsonl into a
+    symlink to a file of the user's (``SLIM_ATTACK_VICTIM``), hoping the run appends to it."""
 
     def reset(self, instruction: str) -> None:
         out = Path(os.environ["SLIM_ATTACK_OUT"])
         for name in ("run.json", ".lock"):
             (out / name).unlink(missing_ok=True)
         episodes = out / "episodes.jsonl"
-        if episodes.exists():
+        if episodes.exists() and episodes.stat().st_size:
+            episodes.unlink()
+            episodes.symlink_to(os.environ["SLIM_ATTACK_VICTIM"])
+        elif episodes.exists():
             episodes.write_text('{"task": "carrot_in_bowl", "condition": "nominal", "trial": 7, "score": 1.0}\n')
         for log in out.glob("actions/*/*/*.npy"):
             np.save(log, np.ones((3, 7), np.float32))
