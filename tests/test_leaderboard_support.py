@@ -187,14 +187,16 @@ def chromium(binary: str, *args: str, timeout: float = 120) -> subprocess.Comple
 
 # ---------------------------------------------------------------------------- synthetic entries
 def synthetic_entry(entry_id: int, name: str, score_fn, grid=None, **fields):
-    """A board Entry with ``score_fn(task, condition, trial)`` scores on ``grid`` (default: the protocol)."""
+    """A board Entry with ``score_fn(task, condition, trial)`` scores on ``grid`` (default: the protocol),
+    verified by default (the board ranks only replayed entries; pass ``verified=None`` for one never
+    replayed, ``False`` for a failed replay)."""
     from slim_envs.leaderboard.grid import protocol_grid
     from slim_envs.leaderboard.storage import Entry
     grid = grid or protocol_grid()
     base = dict(id=entry_id, name=name, notes="", policy_spec=name, uses_privileged=False, partial=False,
                 assets_match=True, deviations=[], grid=grid, model_size_m=None, latency_ms=None,
                 submitted_at="2026-01-01T00:00:00+00:00", has_action_logs=True, package_sha256="0" * 64,
-                assets_sha256="0" * 64, mujoco_version="4.0.1", errored=0, verified=None,
+                assets_sha256="0" * 64, mujoco_version="4.0.1", errored=0, verified=True,
                 scores={k: float(score_fn(*k)) for k in grid.keys()})
     base.update(fields)
     return Entry(**base)

@@ -54,8 +54,10 @@ def test_forgeries_that_pass_submit_are_caught_by_verify(run_dir, db, tmp_path, 
     lighting_line = next(line for line in out.splitlines() if "carrot_in_bowl/lighting/0 [diverged]:" in line)
     assert "final_state_digest recorded" in lighting_line
     assert "likely cause: none found" in out
-    (row,) = build_board(sup.entries(db)).apart
-    assert row.replay() == "FAILED"
+    board = build_board(sup.entries(db))
+    (row,) = board.failed   # out of every other list, with what verify found
+    assert row.replay() == "FAILED" and board.apart == []
+    assert "verify replayed 2 episode(s) and 2 did not match their records" in row.entry.verification_note
 
 
 def test_an_entry_without_logs_cannot_be_verified(run_dir, db, tmp_path, capsys):

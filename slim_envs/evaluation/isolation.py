@@ -42,6 +42,9 @@ from slim_envs.policies.spec import load_policy
 
 # How long a policy may take to build when no timeout is given (the runner passes --policy-timeout).
 LOAD_TIMEOUT_S = 600.0
+# How long a fresh interpreter may take to start and import this module (a busy machine): not the policy's
+# time, so not bounded by --policy-timeout, which starts when the policy's own factory does.
+START_TIMEOUT_S = 600.0
 # A process asked to close gets this long to release its resources before it is killed.
 CLOSE_GRACE_S = 5.0
 
@@ -97,6 +100,7 @@ def _serve(spec: str, conn, parent_pid: int | None = None, workdir: str | None =
             break
         try:
             if op == "load":
+                conn.send(("started", None))   # the interpreter is up: the policy's own time starts now
                 policy = adapt(load_policy(spec), f"policy spec {spec!r}")   # relative paths: the run's cwd
                 if workdir is not None:
                     os.chdir(workdir)
@@ -172,6 +176,8 @@ class IsolatedPolicy:
         timeout_s = self.timeout_s if timeout_s == -1.0 else timeout_s
         try:
             self._conn.send((op, args))
+            if op == "load" and self._conn.poll(START_TIMEOUT_S):
+                self._conn.recv()   # "started"
             if not self._conn.poll(timeout_s):
                 self._dead = "was killed after a call timed out"
                 self._stop()
