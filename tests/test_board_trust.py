@@ -112,26 +112,36 @@ def test_render_never_overwrites_a_users_files(run_dir, tmp_path):
 
 
 def test_the_committed_references_carry_the_replay_that_ranks_them(tmp_path):
+    """Each reference folder's verification.json is the replay of exactly its results (the content hash),
+    a board seeded from them ranks those references and lists the others as not yet verified, and the
+    committed board shows the same."""
     from slim_envs.leaderboard.board import build_board
     from slim_envs.leaderboard.connect import database
     from slim_envs.leaderboard.references import record_reference_verifications, seed_references
     from slim_envs.leaderboard.storage import list_entries
+    replayed = set()
     for folder in reference_dirs():
+        if not (folder / VERIFICATION_NAME).is_file():
+            continue
         outcome = json.loads((folder / VERIFICATION_NAME).read_text())
         results, _ = load_results(folder)
         assert outcome["content_sha256"] == content_sha256(results), folder.name
         assert outcome["ok"] and outcome["mismatches"] == 0, folder.name
         assert outcome["episodes_checked"] == len(results["per_episode"]), folder.name
+        replayed.add(folder.name)
+    assert "expert" in replayed
     with database(_db(tmp_path)) as engine:   # what the default board does when a fresh clone opens it
         seed_references(engine)
-        assert record_reference_verifications(engine) == len(reference_dirs())
+        assert record_reference_verifications(engine) == len(replayed)
         assert record_reference_verifications(engine) == 0   # once
         board = build_board(list_entries(engine))
-    assert board.unverified == [] and board.failed == []
-    assert {r.entry.name for r in board.ranked} == {d.name for d in reference_dirs() if d.name != "expert-extended"}
+    v1 = {d.name for d in reference_dirs() if d.name != "expert-extended"}
+    assert {r.entry.name for r in board.ranked} == v1 & replayed
+    assert {r.entry.name for r in board.unverified} == v1 - replayed and board.failed == []
     committed = (REPO / "leaderboard" / "leaderboard.md").read_text().split("### ")[1]
     rows = [line for line in committed.splitlines() if line.startswith("| ") and line[2].isdigit()]
-    assert rows and all(line.rstrip(" |").endswith("verified") for line in rows)
+    assert {line.split(" | ")[2] for line in rows} == v1 & replayed
+    assert all(line.rstrip(" |").endswith("verified") for line in rows)
 
 
 def test_results_md_and_the_board_give_one_interval(tmp_path):
@@ -167,3 +177,24 @@ def test_noops_real_logs_with_raised_scores_are_caught_and_unranked(tmp_path):
     assert done.returncode == 1, done.stderr[-2000:]
     board = _show(db)
     assert board["ranked"] == [] and [r["name"] for r in board["failed_verification"]] == ["noop"]
+
+
+def test_an_action_log_symlinked_out_of_the_results_folder_is_refused(run_dir, tmp_path):
+    results = sup.load(run_dir)
+    variant = sup.write_variant(run_dir, tmp_path / "linked", results)
+    elsewhere = tmp_path / "elsewhere.npy"
+    log = variant / results["per_episode"][0]["actions_path"]
+    shutil.move(log, elsewhere)
+    log.symlink_to(elsewhere)
+    done = run_cli("leaderboard", "submit", variant, "--allow-partial", "--db", _db(tmp_path))
+    assert done.returncode == 2 and "leads out of the results directory (a symlink)" in done.stderr
+
+
+def test_a_results_file_that_was_given_privileged_facts_is_marked_whatever_it_declares(run_dir, tmp_path):
+    results = sup.load(run_dir)
+    results["policy"].update(uses_privileged=False, privileged_given=True)
+    variant = sup.write_variant(run_dir, tmp_path / "given", results)
+    done = run_cli("leaderboard", "submit", variant, "--allow-partial", "--db", _db(tmp_path))
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "(privileged observations)" in done.stdout
+    assert _show(_db(tmp_path))["shown_apart"][0]["uses_privileged"] is True

@@ -129,7 +129,8 @@ def cmd_verify(args) -> int:
     if args.references:
         if args.ids:
             raise ValueError("give entry ids or --references, not both")
-        from slim_envs.leaderboard.references import VERIFICATION_NAME, reference_dirs, verify_reference
+        from slim_envs.leaderboard.references import (  # local: sqlalchemy only for board commands
+            VERIFICATION_NAME, reference_dirs, verify_reference)
         worst = 0
         for folder in reference_dirs():
             report = verify_reference(folder, workers=args.workers, show_progress=not args.quiet)

@@ -71,8 +71,9 @@ def verify_reference(folder: Path, *, workers: int = 1, show_progress: bool = Fa
     """Replay a reference folder's episodes from its action logs and write its ``verification.json``;
     returns the verify Report."""
     from slim_envs.assets_gen import assets_digest   # local: the replay stack only for a replay
-    from slim_envs.evaluation.provenance import machine_fingerprint, package_digest
-    from slim_envs.leaderboard.verify import DIVERGED, Report, _caveats, _recorded_final_qpos, replay_records
+    from slim_envs.evaluation.provenance import machine_fingerprint, package_digest   # local: replay only
+    from slim_envs.leaderboard.verify import (  # local: verify imports storage, which imports this module's peers
+        DIVERGED, Report, _caveats, _recorded_final_qpos, replay_records)
     folder = Path(folder)
     results, results_dir = load_results(str(folder))
     sub = validate_results(results, results_dir)
