@@ -101,10 +101,7 @@ def record_reference_verifications(engine: sa.Engine) -> int:
     no verification yet; returns how many were recorded. Cheap: it reads small JSON files, replays nothing."""
     by_content = None
     recorded = 0
-    for folder in reference_dirs():
-        path = folder / VERIFICATION_NAME
-        if not path.is_file():
-            continue
+    for path in sorted(SUBMISSIONS_DIR.glob(f"*/{VERIFICATION_NAME}")):   # no results file read: cheap
         try:
             outcome = json.loads(path.read_text())
             content = outcome["content_sha256"]
