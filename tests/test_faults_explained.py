@@ -136,16 +136,18 @@ def test_a_partial_results_file_is_judged_on_its_own_tasks_horizons(tmp_path, tm
 
 @pytest.mark.parametrize("order", ["slim_envs, gymnasium", "gymnasium, slim_envs"])
 def test_gymnasium_ids_exist_after_import(order):
+    from slim_envs.protocol import PROTOCOL_VERSION
+    v = f"v{PROTOCOL_VERSION}"   # the README's ids: SlimBench/<task>-<condition>-v<protocol version>
     code = (f"import {order}\n"
-            "env = gymnasium.make('SlimBench/carrot_in_bowl-nominal-v2')\n"
-            "print(env.spec.max_episode_steps, gymnasium.spec('SlimBench/wipe_board-distractor-v2').id)\n"
-            "envs = gymnasium.make_vec('SlimBench/carrot_in_bowl-nominal-v2', num_envs=1, vectorization_mode='sync')\n"
+            f"env = gymnasium.make('SlimBench/carrot_in_bowl-nominal-{v}')\n"
+            f"print(env.spec.max_episode_steps, gymnasium.spec('SlimBench/wipe_board-distractor-{v}').id)\n"
+            f"envs = gymnasium.make_vec('SlimBench/carrot_in_bowl-nominal-{v}', num_envs=1, vectorization_mode='sync')\n"
             "obs, info = envs.reset(seed=0)\n"
             "print(obs['workspace_rgb'].shape)\n")
     done = subprocess.run([sys.executable, "-c", code], cwd=REPO, env=env(), capture_output=True, text=True,
                           timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
-    assert done.stdout.split() == ["300", "SlimBench/wipe_board-distractor-v2", "(1,", "224,", "224,", "3)"]
+    assert done.stdout.split() == ["300", f"SlimBench/wipe_board-distractor-{v}", "(1,", "224,", "224,", "3)"]
 
 
 def test_importing_slim_envs_alone_stays_cheap():
