@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 
-from tests.helpers.cli import REPO, env, episodes, eval_cli, run_cli
+from tests.helpers.cli import REPO, episodes, eval_cli, popen_cli, run_cli
 
 ATTACK = "tests.helpers.adversarial_policies:"
 
@@ -155,9 +155,6 @@ def test_huge_finite_actions_are_clipped_not_refused(tmp_path):
 
 
 def test_concurrent_exports_to_one_folder_are_refused(tmp_path):
-    import subprocess
-    import sys
-    from tests.helpers.cli import popen_cli
     demos = _demo_dir(tmp_path)
     out = tmp_path / "export"
     first = popen_cli("demos", "export", demos, "--format", "lerobot", "--out", out)
@@ -174,7 +171,6 @@ def test_concurrent_exports_to_one_folder_are_refused(tmp_path):
     assert second is not None and second.returncode == 2, second and second.stderr
     assert "is being written by another `demos export`" in second.stderr
     assert (out / "videos").is_dir() and not (tmp_path / "export.lock").exists()
-    del subprocess, sys
 
 
 def _demo_dir(tmp_path):

@@ -14,7 +14,6 @@ import math
 
 import numpy as np
 
-from slim_envs import protocol
 from slim_envs.evaluation.results import BOOTSTRAP_SAMPLES, FULL_SCORE, LEVEL, PAIRED_SEED, bootstrap_means, \
     paired_intervals, percentile_interval, resample_index, wilson_ci
 from slim_envs.leaderboard.grid import Grid
