@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 
+import mujoco
 import numpy as np
 
 
@@ -82,3 +83,43 @@ def rotate2(vec, angle: float) -> np.ndarray:
     c, s = math.cos(angle), math.sin(angle)
     x, y = float(vec[0]), float(vec[1])
     return np.array([c * x - s * y, s * x + c * y])
+
+
+# ---------------------------------------------------------------- rotations (quaternions w, x, y, z)
+def yaw_quat(yaw: float) -> np.ndarray:
+    return np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
+
+
+def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    w1, x1, y1, z1 = a
+    w2, x2, y2, z2 = b
+    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
+
+
+def quat_from_axis_angle(vec: np.ndarray) -> np.ndarray:
+    quat = np.empty(4)
+    angle = norm(vec)
+    if angle < 1e-12:
+        return np.array([1.0, 0.0, 0.0, 0.0])
+    mujoco.mju_axisAngle2Quat(quat, np.asarray(vec, float) / angle, angle)
+    return quat
+
+
+def rotation_error(target_quat: np.ndarray, current_quat: np.ndarray) -> np.ndarray:
+    """World-frame axis-angle vector rotating ``current`` onto ``target``."""
+    diff = np.empty(4)
+    neg = np.empty(4)
+    mujoco.mju_negQuat(neg, np.asarray(current_quat, float))
+    mujoco.mju_mulQuat(diff, np.asarray(target_quat, float), neg)
+    if diff[0] < 0:   # the short way round
+        diff = -diff
+    vel = np.empty(3)
+    mujoco.mju_quat2Vel(vel, diff, 1.0)
+    return vel
+
+
+def quat_axis(quat: np.ndarray, axis: int) -> np.ndarray:
+    mat = np.empty(9)
+    mujoco.mju_quat2Mat(mat, np.asarray(quat, float))
+    return mat.reshape(3, 3)[:, axis]

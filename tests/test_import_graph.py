@@ -123,3 +123,38 @@ def test_every_function_local_import_says_why():
                         unmarked.append(f"{path.relative_to(PACKAGE.parent)}:{node.lineno}: "
                                         f"{lines[node.lineno - 1].strip()}")
     assert not unmarked, "function-local imports without a comment saying why:\n" + "\n".join(sorted(set(unmarked)))
+
+
+def folder_of(module: str) -> str:
+    """The unit a mutual import is judged between: the first level under the top package
+    (``slim_envs.tasks.base`` -> ``slim_envs.tasks``; a top-level module is a unit of its own)."""
+    return ".".join(module.split(".")[:2])
+
+
+def mutual_folder_imports(graph: dict[str, dict[str, int]]) -> list[str]:
+    """Every pair of units that import each other, each direction as ``a (line n) -> b``."""
+    edges: dict[tuple[str, str], tuple[str, str, int]] = {}
+    for a, targets in sorted(graph.items()):
+        for b, line in sorted(targets.items()):
+            pair = (folder_of(a), folder_of(b))
+            if pair[0] != pair[1] and pair[0] != a.split(".")[0]:   # the package root re-exports: not a unit
+                edges.setdefault(pair, (a, b, line))
+    out = []
+    for (fa, fb), (a, b, line) in sorted(edges.items()):
+        if fa < fb and (fb, fa) in edges:
+            c, d, back = edges[(fb, fa)]
+            out.append(f"{fa} <-> {fb}: {a} (line {line}) -> {b}; {c} (line {back}) -> {d}")
+    return out
+
+
+def test_no_two_folders_import_each_other():
+    """A one-way street between packages (tasks use conditions' data, never the reverse; the policy
+    interface never imports the experts): a mutual import is a cycle waiting for one more import."""
+    mutual = mutual_folder_imports(import_graph(PACKAGE))
+    assert not mutual, "folders that import each other:\n" + "\n".join(mutual)
+
+
+def test_a_mutual_folder_import_is_found_in_a_synthetic_graph():
+    graph = {"p.a.x": {"p.b.y": 3}, "p.b.y": {}, "p.b.z": {"p.a": 7}, "p.a": {}}
+    assert mutual_folder_imports(graph) == ["p.a <-> p.b: p.a.x (line 3) -> p.b.y; p.b.z (line 7) -> p.a"]
+    assert mutual_folder_imports({"p.a.x": {"p.b.y": 3}, "p.b.y": {"p.c": 1}}) == []

@@ -137,5 +137,5 @@ def test_entry_point_prefix_gets_the_text_after_the_colon(tmp_path, monkeypatch)
 
 def test_expert_spec_explains_a_missing_expert(monkeypatch):
     monkeypatch.setitem(sys.modules, "slim_envs.experts", None)  # makes the import fail, whatever is on disk
-    with pytest.raises(PolicySpecError, match="needs slim_envs.experts.ExpertPolicy, which could not be imported"):
+    with pytest.raises(PolicySpecError, match="registered as 'slim_envs.experts:ExpertPolicy', which could not be loaded"):
         load_policy("expert")

@@ -17,7 +17,7 @@ from slim_envs.numerics import norm, row_dots, row_norms
 from slim_envs.conditions.base import Condition
 from slim_envs.registry import register_condition
 from slim_envs.props import DISTRACTORS, make_prop
-from slim_envs.tasks.layout import quat_mul, yaw_quat
+from slim_envs.numerics import quat_mul, yaw_quat
 
 PARK_ORIGIN = np.array([3.0, 3.0, 0.5])    # outside the room: never seen, never touched
 

@@ -15,7 +15,7 @@ from typing import Callable
 import mujoco
 import numpy as np
 
-from slim_envs.numerics import norm
+from slim_envs.numerics import norm, quat_axis  # noqa: F401 - re-exported
 from slim_envs.policies.base import Policy
 from slim_envs.robot.controller import ControllerConfig, quat_from_axis_angle, rotation_error
 from slim_envs.spec import MAX_DELTA_POS, MAX_DELTA_ROT
@@ -29,12 +29,6 @@ def down_quat_with_yaw(yaw: float) -> np.ndarray:
     out = np.empty(4)
     mujoco.mju_mulQuat(out, np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]), DOWN_QUAT)
     return out
-
-
-def quat_axis(quat: np.ndarray, axis: int) -> np.ndarray:
-    mat = np.empty(9)
-    mujoco.mju_quat2Mat(mat, np.asarray(quat, float))
-    return mat.reshape(3, 3)[:, axis]
 
 
 def wrap_half_turn(angle: float) -> float:

@@ -2,9 +2,10 @@
 
 Forms, tried in this order:
 
-    expert                  slim_envs.experts.ExpertPolicy (the scripted expert; imported only when asked for)
-    random                  RandomPolicy
-    noop                    NoopPolicy
+    expert                  slim_envs.experts.ExpertPolicy (the scripted expert)
+    random                  slim_envs.policies.builtin.RandomPolicy
+    noop                    slim_envs.policies.builtin.NoopPolicy
+                            (the names of NAMED_POLICIES; each module is imported only when asked for)
     ws://HOST:PORT          RemotePolicy (wss:// too): a policy served by `slim-envs serve-policy` or openpi
     PREFIX:TEXT             PREFIX registered in the entry-point group "slim_envs.policies";
                             its factory is called as factory(TEXT, **ctx)   e.g. slim:runs/ckpt.safetensors
@@ -26,6 +27,12 @@ from typing import Any, Callable
 from slim_envs.policies.base import Policy
 
 ENTRY_POINT_GROUP = "slim_envs.policies"
+#: the policies a bare name builds, registered as "module:factory" like the entry points of the group above
+NAMED_POLICIES = {
+    "expert": "slim_envs.experts:ExpertPolicy",
+    "random": "slim_envs.policies.builtin:RandomPolicy",
+    "noop": "slim_envs.policies.builtin:NoopPolicy",
+}
 _MODULE_FACTORY = re.compile(r"^[A-Za-z_][\w]*(\.[A-Za-z_][\w]*)*:[A-Za-z_][\w]*$")
 
 
@@ -71,13 +78,17 @@ def _checked(policy: Any, spec: str) -> Policy:
     return policy
 
 
-def _expert(ctx: dict[str, Any]) -> Policy:
+def _named(spec: str, ctx: dict[str, Any]) -> Policy:
+    """The policy a bare name of NAMED_POLICIES builds; its module is imported only now (the experts pull
+    in MuJoCo), by name like an entry point, so this package does not import the experts' package."""
+    target = NAMED_POLICIES[spec]
+    module_name, attr = target.split(":")
     try:
-        from slim_envs.experts import ExpertPolicy   # local: the experts are optional (see the error below)
-    except ImportError as exc:
-        raise PolicySpecError(f"the 'expert' policy needs slim_envs.experts.ExpertPolicy, which could not be "
-                              f"imported: {exc}") from exc
-    return _call_with_ctx(ExpertPolicy, (), ctx)
+        factory = getattr(importlib.import_module(module_name), attr)
+    except (ImportError, AttributeError) as exc:
+        raise PolicySpecError(f"the {spec!r} policy is registered as {target!r}, which could not be loaded: "
+                              f"{type(exc).__name__}: {exc}") from exc
+    return _call_with_ctx(factory, (), ctx)
 
 
 def _module_factory(spec: str, ctx: dict[str, Any]) -> Policy:
@@ -95,16 +106,9 @@ def _module_factory(spec: str, ctx: dict[str, Any]) -> Policy:
 
 def load_policy(spec: str, **ctx: Any) -> Policy:
     """Build the policy a spec names (see the module docstring for the forms and how ``ctx`` is passed)."""
-    from slim_envs.policies.builtin import NoopPolicy, RandomPolicy  # local: keep import of this module light
-
     spec = spec.strip()
-    builtins: dict[str, Callable[[], Any]] = {
-        "expert": lambda: _expert(ctx),
-        "random": lambda: _call_with_ctx(RandomPolicy, (), ctx),
-        "noop": lambda: _call_with_ctx(NoopPolicy, (), ctx),
-    }
-    if spec in builtins:
-        return _checked(builtins[spec](), spec)
+    if spec in NAMED_POLICIES:
+        return _checked(_named(spec, ctx), spec)
     if spec.startswith(("ws://", "wss://")):
         from slim_envs.policies.remote import RemotePolicy   # local: websockets is optional
         return _call_with_ctx(RemotePolicy, (spec,), ctx)

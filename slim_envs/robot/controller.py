@@ -21,7 +21,7 @@ import dataclasses
 import mujoco
 import numpy as np
 
-from slim_envs.numerics import norm
+from slim_envs.numerics import norm, quat_from_axis_angle, rotation_error  # noqa: F401 - re-exported
 
 
 @dataclasses.dataclass(frozen=True)
@@ -41,28 +41,6 @@ class ControllerConfig:
     # 2-4 kg m^2 of armature, so at full speed they need ~0.1 rad to stop; commanding more than they can
     # brake within the remaining error made the tool overshoot rotations by 15% and ring for 1.5 s.
     brake_fraction: float = 0.8
-
-
-def quat_from_axis_angle(vec: np.ndarray) -> np.ndarray:
-    quat = np.empty(4)
-    angle = norm(vec)
-    if angle < 1e-12:
-        return np.array([1.0, 0.0, 0.0, 0.0])
-    mujoco.mju_axisAngle2Quat(quat, np.asarray(vec, float) / angle, angle)
-    return quat
-
-
-def rotation_error(target_quat: np.ndarray, current_quat: np.ndarray) -> np.ndarray:
-    """World-frame axis-angle vector rotating ``current`` onto ``target``."""
-    diff = np.empty(4)
-    neg = np.empty(4)
-    mujoco.mju_negQuat(neg, np.asarray(current_quat, float))
-    mujoco.mju_mulQuat(diff, np.asarray(target_quat, float), neg)
-    if diff[0] < 0:   # the short way round
-        diff = -diff
-    vel = np.empty(3)
-    mujoco.mju_quat2Vel(vel, diff, 1.0)
-    return vel
 
 
 class EndEffectorController:

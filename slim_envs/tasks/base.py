@@ -28,7 +28,6 @@ from dm_control.rl import control
 from dm_env import specs
 
 from slim_envs import protocol
-from slim_envs.conditions.base import Condition
 from slim_envs.scene import PHYSICS_TIMESTEP, Scene
 from slim_envs.spec import ACTION_DIM, CONTROL_DT
 
@@ -70,7 +69,7 @@ class TableTask(composer.Task):
             raise TypeError(f"{cls.__name__}.SUBSTEP_CHECK_EVERY = {every} must be a positive divisor of the "
                             f"{N_SUBSTEPS} physics substeps per control step")
 
-    def __init__(self, scene: Scene, condition: Condition, *, trial: int = 0, stream: str = "test"):
+    def __init__(self, scene: Scene, condition, *, trial: int = 0, stream: str = "test"):
         """The task's objects join ``scene`` (``build_scene``); ``slim_envs.env.make`` built the scene
         and applies ``condition`` to it afterwards. ``stream``: "test", "val" or "demo" (the seeds)."""
         self.scene = scene

@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 
-from slim_envs.numerics import norm
+from slim_envs.numerics import norm, quat_mul, yaw_quat  # noqa: F401 - yaw_quat: the task files' import
 
 MAX_TRIES = 1000
 
@@ -26,17 +26,6 @@ def sample_separated(rng: np.random.Generator, n: int, low, high, min_dist: floa
         if ok:
             return pts
     raise PlacementError(f"could not place {n} objects {min_dist} m apart in {low}..{high} after {MAX_TRIES} tries")
-
-
-def yaw_quat(yaw: float) -> np.ndarray:
-    return np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
-
-
-def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    w1, x1, y1, z1 = a
-    w2, x2, y2, z2 = b
-    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
 
 
 def place_on_table(physics, task, name: str, xy, yaw: float = 0.0, z: float = 0.0,

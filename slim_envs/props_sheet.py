@@ -1,4 +1,4 @@
-"""Contact sheet of all props, for eyeballing the assets: `MUJOCO_GL=egl python -m slim_envs.assets_gen.sheet`.
+"""Contact sheet of all props, for eyeballing the assets: `MUJOCO_GL=egl python -m slim_envs.props_sheet`.
 
 Each tile is one prop resting on a grey table, seen from a 3/4 view at 224x224 (the benchmark's
 camera resolution), labelled with its name. Writes /tmp/props_sheet.png unless --out is given.
