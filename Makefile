@@ -21,7 +21,7 @@ $(STAMP): pyproject.toml scripts/setup_system.sh
 	$(BIN)/python -m pip install -q --upgrade pip
 	# The pinned CPU build of torch first, so nothing resolves to a multi-GB CUDA build.
 	$(BIN)/python -m pip install -q torch==2.13.0
-	$(BIN)/python -m pip install -q -e '.[test]'
+	$(BIN)/python -m pip install -q -e '.[all,test]'
 	touch $(STAMP)
 
 run: $(STAMP)

@@ -13,6 +13,7 @@ from slim_envs.cli_args import image_size, int_at_least, name_list, timeout_seco
 from slim_envs.conditions import available_conditions, check_condition_name, get_condition
 from slim_envs.conditions.base import format_ranges
 from slim_envs.console import quiet_broken_pipe
+from slim_envs.extras import MissingExtra, require
 from slim_envs.demos.cli import add_demos_parser
 from slim_envs.leaderboard.cli import add_leaderboard_parser
 from slim_envs.tasks import available_tasks, get_task_class
@@ -82,6 +83,8 @@ def cmd_render(args) -> int:
 def cmd_eval(args) -> int:
     from slim_envs.evaluation.results import markdown_table   # local: start-up cost
     from slim_envs.evaluation.runner import EvalConfig, run_eval   # local: start-up cost
+    if args.video:   # before any episode: the videos are written as episodes finish
+        require("export", "eval --video", ("imageio_ffmpeg",))
     cfg = EvalConfig(policy=args.policy, tasks=name_list("task", args.tasks, available_tasks()),
                      conditions=name_list("condition", args.conditions, available_conditions(),
                                           check=check_condition_name, words=condition_words()),
@@ -228,7 +231,7 @@ def _main(argv=None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (ValueError, FileNotFoundError, RuntimeError) as exc:
+    except (ValueError, FileNotFoundError, RuntimeError, MissingExtra) as exc:
         print(f"slim-envs {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

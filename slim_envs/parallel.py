@@ -13,6 +13,7 @@ import multiprocessing
 import os
 from typing import Callable, Iterable, Iterator
 
+from slim_envs.extras import require
 from slim_envs.process_guard import die_with_parent
 
 BACKENDS = ("local", "ray")
@@ -58,10 +59,8 @@ def _guarded_init(parent_pid: int, init: Callable, init_args: tuple) -> None:
 
 
 def _on_ray(init, init_args, run, items, workers, ray_address) -> Iterator:
-    try:
-        import ray   # local: ray is optional
-    except ImportError as exc:
-        raise RuntimeError("--backend ray needs Ray: pip install 'ray==2.60.0'") from exc
+    require("ray", "--backend ray")
+    import ray   # local: ray is optional (the [ray] extra)
     started_here = not ray.is_initialized()
     if started_here:
         env_vars = {"MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}

@@ -1,8 +1,10 @@
-"""One registry per kind (tasks, their scripted experts, conditions), filled where each thing is defined.
+"""One registry per kind (tasks, their scripted experts, conditions, demo exporters), filled where each
+thing is defined.
 
 A task file registers its class (``@register_task("carrot_in_bowl")``), an expert file its expert
 (``@register_expert("carrot_in_bowl")``), a condition file its condition
-(``register_condition(BackgroundCondition("background", ...))``). Each kind lives in one package and a
+(``register_condition(BackgroundCondition("background", ...))``), an exporter file its export function
+(``@register_exporter("lerobot")`` in ``slim_envs/demos/export/lerobot.py``). Each kind lives in one package and a
 name's file is named after it (``slim_envs/tasks/<name>.py``), so a lookup imports only the file it needs
 and listing what exists imports nothing. ``slim_envs.protocol.TASKS`` / ``CONDITIONS`` stay the protocol's
 declared lists (the ranked grid); ``tests/test_registries.py`` checks the registries against them.
@@ -60,6 +62,9 @@ class Registry:
 TASKS = Registry("task", "slim_envs.tasks", protocol.TASKS)
 EXPERTS = Registry("expert", "slim_envs.experts", protocol.TASKS)
 CONDITIONS = Registry("condition", "slim_envs.conditions", protocol.ALL_CONDITIONS)
+#: the formats of ``slim-envs demos export`` (one file each under slim_envs/demos/export/)
+EXPORT_FORMATS = ("lerobot", "robomimic")
+EXPORTERS = Registry("export format", "slim_envs.demos.export", EXPORT_FORMATS)
 
 
 def register_task(name: str):
@@ -83,3 +88,11 @@ def register_expert(name: str):
 def register_condition(condition):
     """Register a condition instance (data); returns it: ``BACKGROUND = register_condition(...)``."""
     return CONDITIONS.register(condition.name, condition)
+
+
+def register_exporter(name: str):
+    """Function decorator: ``@register_exporter("lerobot")`` on ``export(files, out, image_size,
+    show_progress)`` in ``slim_envs/demos/export/lerobot.py``."""
+    def decorate(fn):
+        return EXPORTERS.register(name, fn)
+    return decorate

@@ -10,9 +10,12 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+from slim_envs.extras import require
+
 
 def export_usd(task: str, out: str | Path, *, condition: str = "nominal", trial: int = 0, steps: int = 0,
                policy_spec: str = "noop") -> Path:
+    require("export", "export-usd", ("pxr",))
     from mujoco.usd.exporter import USDExporter   # local: needs usd-core
     from pxr import Sdf, Usd, UsdGeom   # local: usd-core is optional
 

@@ -3,4 +3,10 @@ continuous action tokens, trained by masked trajectory prediction then flow matc
 
 Modules: config (presets), vision (+ vision_weights), language, trunk, model, flow (time convention and
 the Euler integrator), objectives, ema, sampling, normalize, checkpoint, params, adapter, bench, cli.
+
+It needs the [policy] extra (``pip install 'slim-bench[policy]'``: torch and the language encoder); without it
+this import fails with a MissingExtra that says so.
 """
+from slim_envs.extras import require
+
+require("policy", "the SLIM policy (slim_policy)")

@@ -105,7 +105,7 @@ def postgres_server():
     try:
         import psycopg  # noqa: F401
     except ImportError:
-        yield None, "psycopg is not installed (pip install -e '.[test]')"
+        yield None, "psycopg is not installed (pip install -e '.[db]')"
         return
     bin_dir = postgres_bin_dir()
     if bin_dir is None:

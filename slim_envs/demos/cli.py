@@ -11,6 +11,7 @@ import argparse
 from slim_envs.cli_args import name_list
 from slim_envs import protocol
 from slim_envs.demos.layout import CODECS, DEFAULT_CODEC
+from slim_envs.registry import EXPORT_FORMATS
 from slim_envs.spec import IMAGE_SIZE
 from slim_envs.tasks import available_tasks
 
@@ -147,7 +148,7 @@ def add_demos_parser(subparsers) -> None:
                        "decoded uint8 views, next_obs and mask/train, mask/valid (robomimic 0.3 SequenceDataset). "
                        "Frames stay upright (row 0 the top).")
     s.add_argument("dir", help="a directory of demo files (slim-envs demos --out DIR)")
-    s.add_argument("--format", choices=("lerobot", "robomimic"), required=True)
+    s.add_argument("--format", choices=EXPORT_FORMATS, required=True)
     s.add_argument("--out", required=True, help="output directory (written whole: OUT.partial, then renamed)")
     s.add_argument("--image-size", type=_positive, default=None,
                    help="resize views to N x N pixels (default: as stored)")

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
+from slim_envs.extras import require
 from slim_envs.spec import CONTROL_HZ
 
 
@@ -17,6 +18,7 @@ class VideoWriter:
     """Collects frames from observations; ``close`` encodes them (H.264 via imageio-ffmpeg) atomically."""
 
     def __init__(self, path: Path):
+        require("export", "eval --video", ("imageio_ffmpeg",))
         self.path = Path(path)
         self._frames: list[np.ndarray] = []
 

@@ -9,7 +9,8 @@ import argparse
 import functools
 
 DB_HELP = ("SQLAlchemy database URL, e.g. sqlite:///board.sqlite or postgresql+psycopg://user@host/db "
-           "(default: $SLIM_LEADERBOARD_DB, else leaderboard/leaderboard.sqlite at the repository top)")
+           "(default: $SLIM_LEADERBOARD_DB, else leaderboard/leaderboard.sqlite in a checkout, "
+           "~/.local/share/slim-bench/leaderboard.sqlite for an installed package)")
 
 
 def _database_errors(fn):
@@ -174,12 +175,13 @@ def add_leaderboard_parser(subparsers) -> None:
     s = sub.add_parser("render", help="write the board as a static site: index.html (+ .md, .png), a page per "
                                       "entry (heat map, episodes, videos) and per pair of entries (paired comparison)")
     s.add_argument("--out", default=None,
-                   help="output folder (default: runs/leaderboard/ at the repository top, which git ignores; "
+                   help="output folder (default: runs/leaderboard/ at the repository top, which git ignores, or under ./runs "
+                        "for an installed package; "
                         "the committed board in leaderboard/ is regenerated on purpose: --out leaderboard, "
                         "or `make board`)")
     s.add_argument("--runs", action="append", default=None, metavar="DIR",
                    help="where to look for the runs (OUT folders of `slim-envs eval`) whose videos the entry pages "
-                        "link; repeatable (default: runs/ at the repository top)")
+                        "link; repeatable (default: runs/ at the repository top, or ./runs for an installed package)")
     s.set_defaults(func=cmd_render)
 
     for p in sub.choices.values():

@@ -18,6 +18,9 @@ import sqlalchemy as sa
 from sqlalchemy import event
 from sqlalchemy.exc import OperationalError
 
+from slim_envs.extras import require
+from slim_envs.locations import data_home
+
 BUSY_TIMEOUT_S = 30.0
 RETRIES = 6
 DB_ENV = "SLIM_LEADERBOARD_DB"
@@ -25,11 +28,11 @@ _JITTER = random.Random()   # backoff jitter only; never touches results
 
 
 def default_url() -> str:
-    """$SLIM_LEADERBOARD_DB, else the SQLite file leaderboard/leaderboard.sqlite at the repository top."""
+    """$SLIM_LEADERBOARD_DB, else the SQLite file leaderboard.sqlite in ``locations.data_home()`` (the
+    checkout's leaderboard/, or the user's data directory for an installed package)."""
     if os.environ.get(DB_ENV):
         return os.environ[DB_ENV]
-    root = Path(__file__).resolve().parents[2]
-    return f"sqlite:///{root / 'leaderboard' / 'leaderboard.sqlite'}"
+    return f"sqlite:///{data_home() / 'leaderboard.sqlite'}"
 
 
 def _setup_sqlite(engine: sa.Engine) -> None:
@@ -57,6 +60,8 @@ def make_engine(url: str | None = None) -> sa.Engine:
         engine = sa.create_engine(url, connect_args={"timeout": BUSY_TIMEOUT_S})
         _setup_sqlite(engine)
         return engine
+    if url.get_driver_name() == "psycopg":
+        require("db", f"the database URL {url.render_as_string(hide_password=True)!r}")
     return sa.create_engine(url, pool_pre_ping=True)
 
 

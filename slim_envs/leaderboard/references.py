@@ -2,7 +2,9 @@
 
 A fresh clone has no database (it is git-ignored), so the default board seeds itself with these entries
 the first time it is opened with no entry of the current protocol version (empty, or made by an older
-slim-envs); they go through the same validation as any submission.
+slim-envs); they go through the same validation as any submission. An installed package carries them
+(results, notes and action logs) inside itself; ``$SLIM_REFERENCES_DIR`` names another folder of them
+(``slim_envs.locations.references_dir``).
 """
 from __future__ import annotations
 
@@ -13,17 +15,22 @@ from pathlib import Path
 import sqlalchemy as sa
 
 from slim_envs import protocol
+from slim_envs.locations import references_dir
 from slim_envs.leaderboard.schema import submissions
 from slim_envs.leaderboard.storage import DuplicateSubmission, insert_submission
 from slim_envs.leaderboard.validate import load_results, validate_results
 
-SUBMISSIONS_DIR = Path(__file__).resolve().parents[2] / "leaderboard" / "submissions"
+#: the reference entries of this installation (None: it has none); kept for the tests that read them
+SUBMISSIONS_DIR = references_dir()
 
 
 def reference_dirs() -> list[Path]:
     """The reference folders, the ranked grid's first (by name), then the extended grid's (by name): an
     extended reference added later does not renumber the ranked ones."""
-    return sorted((p.parent for p in SUBMISSIONS_DIR.glob("*/results.json")),
+    root = references_dir()
+    if root is None:
+        return []
+    return sorted((p.parent for p in root.glob("*/results.json")),
                   key=lambda d: (_grid(d) != "v1", d.name))
 
 

@@ -10,18 +10,18 @@ import html
 from pathlib import Path
 
 from slim_envs import protocol
+from slim_envs.locations import data_home, runs_home
 from slim_envs.leaderboard.board import Board
 from slim_envs.leaderboard.chart import write_chart
 from slim_envs.leaderboard.names import MAX_NOTES_CHARS, cell_text
 from slim_envs.leaderboard.tables import EXTENDED_TITLE, LEGEND, UNVERIFIABLE_TITLE, columns, format_markdown
 
 HTML_NAME, MD_NAME, PNG_NAME = "index.html", "leaderboard.md", "leaderboard.png"
-_REPO = Path(__file__).resolve().parents[2]
 # Where `render` writes unless told: git ignores runs/, so rendering (as `make run` does) leaves the
 # working tree clean. The committed board in leaderboard/ is regenerated only on purpose
-# (`render --out leaderboard`, or `make board`).
-DEFAULT_DIR = _REPO / "runs" / "leaderboard"
-COMMITTED_DIR = _REPO / "leaderboard"
+# (`render --out leaderboard`, or `make board`). An installed package renders into ./runs/leaderboard.
+DEFAULT_DIR = runs_home() / "leaderboard"
+COMMITTED_DIR = data_home()
 
 _CSS = """
 body { font-family: system-ui, sans-serif; margin: 2em; color: #222; }

@@ -25,6 +25,7 @@ import shutil
 from pathlib import Path
 
 from slim_envs.leaderboard import storage
+from slim_envs.locations import runs_home
 from slim_envs.leaderboard.board import Board, Row
 from slim_envs.leaderboard.compare import verdict
 from slim_envs.leaderboard.grid import Grid
@@ -34,7 +35,7 @@ from slim_envs.leaderboard.stats import Comparison, compare, shared_grid
 from slim_envs.leaderboard.validate import content_sha256
 
 ENTRY_DIR, COMPARE_DIR, VIDEO_DIR = "entries", "compare", "videos"
-DEFAULT_RUNS = Path(__file__).resolve().parents[2] / "runs"
+DEFAULT_RUNS = runs_home()
 # Heat map colours: progress 0 -> red, 50 -> yellow, 100 -> green (ColorBrewer RdYlGn ends and middle).
 _STOPS = ((0.0, (215, 48, 39)), (50.0, (254, 224, 139)), (100.0, (26, 152, 80)))
 

@@ -24,6 +24,7 @@ import inspect
 import re
 from typing import Any, Callable
 
+from slim_envs.extras import MissingExtra
 from slim_envs.policies.base import Policy
 
 ENTRY_POINT_GROUP = "slim_envs.policies"
@@ -118,6 +119,8 @@ def load_policy(spec: str, **ctx: Any) -> Policy:
         if entry is not None:
             try:
                 factory = entry.load()
+            except MissingExtra as exc:   # its own sentence names the extra to install
+                raise PolicySpecError(f"policy prefix {prefix!r}: {exc}") from exc
             except Exception as exc:
                 raise PolicySpecError(f"policy prefix {prefix!r} is registered as {entry.value!r}, which failed to "
                                       f"load: {type(exc).__name__}: {exc}") from exc

@@ -13,16 +13,14 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
-from slim_envs.demos.export import lerobot, robomimic
 from slim_envs.demos.export.source import scan
-
-FORMATS = ("lerobot", "robomimic")
+from slim_envs.registry import EXPORT_FORMATS as FORMATS
+from slim_envs.registry import EXPORTERS
 
 
 def export(directory: str | Path, fmt: str, out: str | Path, *, image_size: int | None = None,
            force: bool = False, show_progress: bool = False):
-    if fmt not in FORMATS:
-        raise ValueError(f"unknown export format {fmt!r}; choose one of {', '.join(FORMATS)}")
+    exporter = EXPORTERS.get(fmt)   # a ValueError listing the formats for an unknown one; imports only its file
     if image_size is not None and image_size < 8:
         raise ValueError(f"--image-size must be at least 8 pixels, got {image_size}")
     out = Path(out)
@@ -35,7 +33,7 @@ def export(directory: str | Path, fmt: str, out: str | Path, *, image_size: int 
     shutil.rmtree(partial, ignore_errors=True)
     partial.mkdir(parents=True)
     try:
-        result = (lerobot if fmt == "lerobot" else robomimic).export(files, partial, image_size, show_progress)
+        result = exporter(files, partial, image_size, show_progress)
     except BaseException:
         shutil.rmtree(partial, ignore_errors=True)
         raise

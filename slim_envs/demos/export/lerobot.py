@@ -22,14 +22,19 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import numpy as np
-import pyarrow as pa
-import pyarrow.parquet as pq
+from slim_envs.extras import require
 
-from slim_envs.demos.export import lerobot_stats as lstats
-from slim_envs.demos.export import video
-from slim_envs.demos.export.source import SourceDemo, SourceFile, iter_demos
-from slim_envs.spec import ACTION_LAYOUT, CONTROL_HZ, PROPRIO_LAYOUT, component_names
+require("export", "demos export --format lerobot", ("pyarrow", "imageio_ffmpeg"))
+
+import numpy as np  # noqa: E402 - after the check above, which names the extra to install
+import pyarrow as pa  # noqa: E402
+import pyarrow.parquet as pq  # noqa: E402
+
+from slim_envs.demos.export import lerobot_stats as lstats  # noqa: E402
+from slim_envs.demos.export import video  # noqa: E402
+from slim_envs.demos.export.source import SourceDemo, SourceFile, iter_demos  # noqa: E402
+from slim_envs.registry import register_exporter  # noqa: E402
+from slim_envs.spec import ACTION_LAYOUT, CONTROL_HZ, PROPRIO_LAYOUT, component_names  # noqa: E402
 
 CODEBASE_VERSION = "v3.0"
 FPS = CONTROL_HZ                 # one row per control step
@@ -226,6 +231,7 @@ class LeRobotWriter:
         }
 
 
+@register_exporter("lerobot")
 def export(files: list[SourceFile], out: Path, image_size: int | None = None, show_progress: bool = False) -> dict:
     """Write the dataset into ``out`` (an empty directory); returns info.json's contents."""
     size = image_size or files[0].image_size

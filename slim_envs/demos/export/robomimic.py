@@ -28,6 +28,7 @@ import numpy as np
 from slim_envs.demos import layout
 from slim_envs.demos.export.source import SourceFile, progress_bar, read_demo
 from slim_envs.demos.frames import GZIP
+from slim_envs.registry import register_exporter
 
 VALID_EVERY = 10
 LOW_DIM = ("proprio",)
@@ -94,6 +95,7 @@ def export_file(src: SourceFile, path: Path, image_size: int | None = None, bar=
     return {"file": path.name, "demos": len(src.demos), "steps": total, "train": len(train), "valid": len(valid)}
 
 
+@register_exporter("robomimic")
 def export(files: list[SourceFile], out: Path, image_size: int | None = None, show_progress: bool = False) -> list[dict]:
     with progress_bar(files, "export", show_progress) as bar:
         return [export_file(src, Path(out) / src.path.name, image_size, bar) for src in files]
