@@ -42,10 +42,10 @@ class ViolationCounter:
     def __init__(self, env):
         self.env = env
         task, physics = env.task, env.physics
-        self.names = list(task.task_objects)
+        self.names = list(task.scene.task_objects)
         # Collision points of each object in its own frame, and all its geoms, computed once.
-        self.points = {n: task.collision_points(physics, e) for n, e in task.task_objects.items()}
-        self.geoms = np.concatenate([task.body_geoms(physics, e) for e in task.task_objects.values()])
+        self.points = {n: task.scene.collision_points(physics, e) for n, e in task.scene.task_objects.items()}
+        self.geoms = np.concatenate([task.body_geoms(physics, e) for e in task.scene.task_objects.values()])
         self.reset()
 
     def reset(self) -> None:

@@ -2,7 +2,9 @@
 
 ``make(task, condition, trial)`` returns a :class:`SlimEnvironment` (a ``dm_env.Environment``). Every
 ``reset`` replays the selected trial exactly (call ``set_trial`` to pick another), so the same
-(task, condition, trial) always gives the same bits, whatever ran before in the process.
+(task, condition, trial) always gives the same bits, whatever ran before in the process. ``env.episode``
+(``slim_envs.episode_state.Episode``) says which task, condition, seed stream and trial it plays, with
+their seeds.
 """
 from __future__ import annotations
 
@@ -17,6 +19,7 @@ from slim_envs.arena import WORKSPACE_CAMERA
 from slim_envs.rendering import SceneRenderer
 from slim_envs import protocol
 from slim_envs.conditions import get_condition
+from slim_envs.episode_state import Episode
 from slim_envs.tasks import get_task_class
 from slim_envs.spec import (ACTION_DIM, CAMERAS, IMAGE_SIZE, MAX_IMAGE_SIZE, MIN_IMAGE_SIZE, PROPRIO_DIM,
                             REAL_DTYPE_KINDS, view_key)
@@ -72,18 +75,22 @@ def check_cameras(cameras) -> tuple[str, ...]:
 
 class SlimEnvironment(composer.Environment):
     """composer.Environment whose observation is the protocol's dict (images, proprio, instruction,
-    privileged) rendered once per control step. ``cameras`` picks the views (``<camera>_rgb`` each)."""
+    privileged) rendered once per control step, for one ``Episode`` (task, condition, seed stream, trial).
+    ``cameras`` picks the views (``<camera>_rgb`` each)."""
 
-    def __init__(self, task, *, render: bool = True, image_size: int = IMAGE_SIZE, render_mode: str = "fast",
-                 cameras=CAMERAS):
+    def __init__(self, episode: Episode, *, render: bool = True, image_size: int = IMAGE_SIZE,
+                 render_mode: str = "fast", cameras=CAMERAS):
+        self.episode = episode
         self._render_enabled = render
         self._image_size = check_image_size(image_size)
         self._cameras = check_cameras(cameras)
         self._render_mode = render_mode
         self._renderer = None
-        super().__init__(task, time_limit=float("inf"), random_state=0, strip_singleton_obs_buffer_dim=True,
+        super().__init__(episode.task, time_limit=float("inf"), random_state=0, strip_singleton_obs_buffer_dim=True,
                          raise_exception_on_physics_error=True, max_reset_attempts=1,
                          recompile_mjcf_every_episode=False)   # the scene is fixed per (task, condition)
+        # After the task's own hook (counters, robot): the episode lays out and perturbs the trial.
+        self.add_extra_hook("initialize_episode", episode.initialize)
 
     # composer calls this on every (re)compile; the renderer belongs to the compiled model.
     def _recompile_physics_and_update_observables(self):
@@ -106,14 +113,15 @@ class SlimEnvironment(composer.Environment):
 
     def camera_name(self, camera: str) -> str:
         """The compiled model's name of a camera in CAMERAS (the wrist camera is the robot's)."""
-        return {"workspace": WORKSPACE_CAMERA, "wrist": self.task.robot.wrist_camera}[camera]
+        return {"workspace": WORKSPACE_CAMERA, "wrist": self.episode.scene.robot.wrist_camera}[camera]
 
     @property
     def horizon(self) -> int:
         return self.task.INFO.horizon
 
     def set_trial(self, trial: int) -> None:
-        self.task.set_trial(protocol.check_trial(trial))
+        """Pick the trial every following reset replays (the compiled model is unchanged)."""
+        self.episode.set_trial(trial)
 
     def render_camera(self, camera: str) -> np.ndarray:
         return self._renderer.render(self.physics.data.ptr, camera)
@@ -124,23 +132,10 @@ class SlimEnvironment(composer.Environment):
         for camera in self.cameras:
             obs[view_key(camera)] = self.render_camera(self.camera_name(camera))
         obs["proprio"] = task.robot.proprio(self.physics)
-        obs = self._perturb(obs)
-        obs["instruction"] = task.instruction
+        obs = self.episode.perturb_observation(obs)
+        obs["instruction"] = self.episode.instruction
         # After the perturbation and apart from it: experts read the true state (privileged["proprio"]).
         obs["privileged"] = task.privileged(self.physics)
-        return obs
-
-    def _perturb(self, obs: dict) -> dict:
-        """What a learned policy sees: each condition that acts on observations, in order, with the
-        step's own generator (its observation seed and the step index: the same bits whatever ran before
-        and however many workers run)."""
-        task = self.task
-        if not task.condition.acts_on_observation:
-            return obs
-        for part, seeds in task.component_seeds():
-            if part.acts_on_observation:
-                rng = np.random.default_rng([seeds.observation, task.steps])
-                obs = part.perturb_observation(task.scene, obs, rng)
         return obs
 
     def reset(self) -> dm_env.TimeStep:
@@ -183,7 +178,7 @@ class SlimEnvironment(composer.Environment):
     def _privileged_spec(self) -> dict:
         """The task's privileged facts (fixed keys and shapes per task), read off a reset's observation."""
         if getattr(self, "_privileged_spec_cache", None) is None:
-            if not self.task.layout_digest:   # no episode yet: lay out the current trial once
+            if not self.episode.layout_digest:   # no episode yet: lay out the current trial once
                 super().reset()               # (the next reset replays it exactly anyway)
                 self._reset_next_step = True
             facts = self.task.privileged(self.physics)
@@ -200,7 +195,8 @@ class SlimEnvironment(composer.Environment):
         """Score, milestones (with the step first verified), steps and digests of the episode so far."""
         task = self.task
         return {"score": float(task.score), "milestones": dict(task.reached), "steps": int(task.steps),
-                "layout_digest": task.layout_digest, "final_state_digest": task.final_state_digest(self.physics),
+                "layout_digest": self.episode.layout_digest,
+                "final_state_digest": task.final_state_digest(self.physics),
                 # The final positions themselves, so `leaderboard verify` can tell "same outcome, states
                 # within tolerance" from "diverged" when the digests differ.
                 "final_qpos": [round(float(x), 7) for x in self.physics.data.ptr.qpos]}
@@ -226,17 +222,5 @@ def make(task: str, condition: str = "nominal", trial: int = 0, *, render: bool 
     image_size, cameras = check_image_size(image_size), check_cameras(cameras)
     cls = get_task_class(task)
     trial, stream = protocol.check_trial(trial), protocol.seed_stream(demo, split)
-    condition = get_condition(condition)
-    return SlimEnvironment(compose(cls, condition, trial, stream), render=render, image_size=image_size,
-                           render_mode=render_mode, cameras=cameras)
-
-
-def compose(cls, condition, trial: int, stream: str):
-    """The composition root: the framework builds the Scene, the task adds its objects and hooks, the
-    condition edits the Scene (each part of a composition with its own scene seed, which has no trial in
-    it: one compiled scene serves every trial)."""
-    scene = cls.new_scene()
-    task = cls(scene, condition, trial=trial, stream=stream)
-    for part in condition.components:
-        part.apply_to_scene(scene, np.random.default_rng(protocol.scene_seed(cls.INFO.id, part.name)))
-    return task
+    episode = Episode.compose(cls, get_condition(condition), trial=trial, stream=stream)
+    return SlimEnvironment(episode, render=render, image_size=image_size, render_mode=render_mode, cameras=cameras)

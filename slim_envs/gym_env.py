@@ -92,7 +92,7 @@ class SlimGymEnv(gym.Env):
     @property
     def task_description(self) -> str:
         """The instruction of the task (LeRobot's name for it)."""
-        return self._env.task.instruction
+        return self._env.episode.instruction
 
     @property
     def cameras(self) -> tuple[str, ...]:
@@ -102,7 +102,7 @@ class SlimGymEnv(gym.Env):
         self._last_obs = obs
         public = {k: obs[k] for k in (*self._view_keys, "proprio", "instruction")}
         task = self._env.task
-        info = {"privileged": obs["privileged"], "trial": self._trial, "score": task.score,
+        info = {"privileged": obs["privileged"], "trial": self._env.episode.trial, "score": task.score,
                 "is_success": bool(task.score >= FULL_SCORE), "milestones": dict(task.reached)}
         return public, info
 

@@ -130,6 +130,12 @@ class EpisodeSeeds:
         return {"seed": self.layout, "perturbation_seed": self.perturbation, "policy_seed": self.policy}
 
 
+def episode_seeds(task: str, trial: int, condition: str = "nominal", stream: str = "test") -> EpisodeSeeds:
+    """The seeds of one episode of a seed stream ("test", "val" or "demo"): what the environment's episode
+    (``slim_envs.episode_state``) draws from and records, and what a record is checked against."""
+    return EpisodeSeeds(task, trial, condition, stream)
+
+
 # The single seeds by name (the documented derivation above); the same numbers as EpisodeSeeds's.
 def layout_seed(task: str, trial: int, *, demo: bool = False, split: str = "test") -> int:
     return EpisodeSeeds(task, trial, split=seed_stream(demo, split)).layout

@@ -22,7 +22,6 @@ def export_usd(task: str, out: str | Path, *, condition: str = "nominal", trial:
     from slim_envs.env import make   # local: MuJoCo and usd-core only for an export
     from slim_envs.policies.base import adapt   # local: MuJoCo and usd-core only for an export
     from slim_envs.policies.spec import load_policy   # local: MuJoCo and usd-core only for an export
-    from slim_envs import protocol   # local: MuJoCo and usd-core only for an export
 
     out = Path(out)
     if out.suffix not in (".usd", ".usda", ".usdc"):
@@ -37,7 +36,7 @@ def export_usd(task: str, out: str | Path, *, condition: str = "nominal", trial:
         exporter.update_scene(data=env.physics.data.ptr)
         if steps:
             policy = adapt(load_policy(policy_spec), f"policy spec {policy_spec!r}")
-            policy.reset(ts.observation["instruction"], seed=protocol.EpisodeSeeds(task, trial, condition).policy)
+            policy.reset(ts.observation["instruction"], seed=env.episode.seeds.policy)
             chunk = []
             for _ in range(steps):
                 if not chunk:

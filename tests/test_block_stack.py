@@ -38,7 +38,7 @@ def hold(env, steps: int, gripper: float = OPEN, tcp_target=None):
 
 
 def rest_z(env) -> float:
-    return env.task.rest_height(env.physics, env.task.blocks["blue"])
+    return env.task.scene.rest_height(env.physics, env.task.blocks["blue"])
 
 
 def put(env, color: str, xy, level: int = 0, yaw: float = 0.0) -> None:
@@ -67,10 +67,10 @@ def test_layout_is_separated_upright_and_paired_across_conditions(env):
         assert p[2] == pytest.approx(rest_z(env))
     other = make("block_stack", "lighting", trial=0, render=False)
     other.reset()
-    assert other.task.layout_digest == env.task.layout_digest
+    assert other.episode.layout_digest == env.episode.layout_digest
     other.set_trial(1)
     other.reset()
-    assert other.task.layout_digest != env.task.layout_digest
+    assert other.episode.layout_digest != env.episode.layout_digest
     other.close()
 
 

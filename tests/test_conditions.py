@@ -15,7 +15,7 @@ def _first(task, condition, trial):
     env = make(task, condition, trial)
     try:
         obs = env.reset().observation
-        return obs, env.task.layout_digest, env
+        return obs, env.episode.layout_digest, env
     except Exception:
         env.close()
         raise
@@ -75,9 +75,9 @@ def test_distractors_are_clear_of_task_objects(task_id):
         assert 2 <= len(active) <= 5
         for _, ent in active:
             pos = physics.bind(task.scene.frames[id(ent)]).xpos
-            for obj in task.all_objects.values():
-                hull = convex_hull_2d(task.world_outline(physics, obj))
-                assert distance_to_polygon(pos[:2], hull) > task.footprint(physics, ent)
+            for obj in task.scene.all_objects.values():
+                hull = convex_hull_2d(task.scene.world_outline(physics, obj))
+                assert distance_to_polygon(pos[:2], hull) > task.scene.footprint(physics, ent)
         # They rest on the table: nothing falls or flies after half a second.
         for _ in range(10):
             env.step(np.zeros(7, np.float32))

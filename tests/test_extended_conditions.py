@@ -42,11 +42,11 @@ def test_every_condition_is_registered_in_order():
 def test_layout_digest_is_equal_across_every_condition_of_a_trial(task):
     trial = 4
     env, _ = _reset(task, "nominal", trial, render=False)
-    digest = env.task.layout_digest
+    digest = env.episode.layout_digest
     env.close()
     for condition in protocol.ALL_CONDITIONS[1:] + protocol.EXTENDED_COMPOSITIONS + ("camera+noise+dynamics",):
         env, _ = _reset(task, condition, trial, render=False)
-        assert env.task.layout_digest == digest, condition
+        assert env.episode.layout_digest == digest, condition
         env.close()
 
 
@@ -205,7 +205,7 @@ def test_paraphrases_are_new_words_the_policy_sees_and_fit_the_instruction_space
     seen = set()
     for trial in range(protocol.TRIALS_PER_CELL):
         env, obs = _reset("block_stack", "language", trial, render=False)
-        assert obs["instruction"] in PARAPHRASES["block_stack"] and env.task.instruction == obs["instruction"]
+        assert obs["instruction"] in PARAPHRASES["block_stack"] and env.episode.instruction == obs["instruction"]
         seen.add(obs["instruction"])
         env.close()
     assert len(seen) >= 3

@@ -158,3 +158,20 @@ def test_a_mutual_folder_import_is_found_in_a_synthetic_graph():
     graph = {"p.a.x": {"p.b.y": 3}, "p.b.y": {}, "p.b.z": {"p.a": 7}, "p.a": {}}
     assert mutual_folder_imports(graph) == ["p.a <-> p.b: p.a.x (line 3) -> p.b.y; p.b.z (line 7) -> p.a"]
     assert mutual_folder_imports({"p.a.x": {"p.b.y": 3}, "p.b.y": {"p.c": 1}}) == []
+
+
+def test_episode_seeds_are_built_in_the_protocol_alone():
+    """The seed derivation lives in slim_envs/protocol.py: everyone else reads an episode's seeds from its
+    Episode (``env.episode.seeds``) or asks ``protocol.episode_seeds`` / ``protocol.layout_seed`` & co."""
+    needle = "EpisodeSeeds" + "("
+    root = PACKAGE.parent
+    protocol_file = PACKAGE / "protocol.py"
+    found = []
+    for folder in ("slim_envs", "slim_policy", "tests", "benchmarks", "scripts"):
+        for path in sorted((root / folder).rglob("*.py")):
+            if path == protocol_file:
+                continue
+            for n, line in enumerate(path.read_text().splitlines(), 1):
+                if needle in line:
+                    found.append(f"{path.relative_to(root)}:{n}: {line.strip()}")
+    assert not found, "EpisodeSeeds built outside slim_envs/protocol.py:\n" + "\n".join(found)

@@ -48,7 +48,7 @@ def test_layouts_differ_between_trials_and_repeat_within_one():
     for trial in (0, 1, 0):
         e = make("toast_to_plate", trial=trial, render=False)
         e.reset()
-        digests.append(e.task.layout_digest)
+        digests.append(e.episode.layout_digest)
         e.close()
     assert digests[0] == digests[2] != digests[1]
 
@@ -144,5 +144,5 @@ def test_a_toaster_that_leaves_no_room_for_the_plate_is_drawn_again():
     for trial, digest in sorted(recorded.items()):
         e.set_trial(trial)
         e.reset()
-        assert e.task.layout_digest == digest, trial
+        assert e.episode.layout_digest == digest, trial
     e.close()

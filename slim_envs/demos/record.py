@@ -53,16 +53,22 @@ def get_state(physics) -> np.ndarray:
     return out
 
 
-def candidate_seeds(key: CandidateKey) -> dict[str, int]:
-    seeds = protocol.EpisodeSeeds(key.task, key.index, key.condition, "demo")
+def candidate_seeds(env) -> dict[str, int]:
+    """The demo attributes' seeds of the candidate ``env``'s episode plays (the demo stream's)."""
+    seeds = env.episode.seeds
     return {"layout_seed": seeds.layout, "perturbation_seed": seeds.perturbation, "policy_seed": seeds.policy}
 
 
 def record_candidate(env, policy, key: CandidateKey, *, image_size: int, render_mode: str,
                      image_codec: str = "jpeg") -> tuple[dict, DemoArrays]:
-    """Run the expert on candidate ``key``; returns (outcome record, the recorded arrays)."""
-    seeds = candidate_seeds(key)
+    """Run the expert on candidate ``key`` in ``env`` (made with ``demo=True``); returns (outcome record, the
+    recorded arrays)."""
+    episode = env.episode
+    if episode.stream != "demo" or not episode.matches(key.task, key.condition):
+        raise ValueError(f"candidate {key.as_id()} needs a demo environment of {key.task}/{key.condition}, got "
+                         f"the {episode.stream} stream of {episode.task_id}/{episode.condition_name}")
     env.set_trial(key.index)
+    seeds = candidate_seeds(env)
     ts = env.reset()
     policy.reset(ts.observation["instruction"], seed=seeds["policy_seed"])
     columns: dict[str, list] = {"actions": [], "obs/workspace_rgb": [], "obs/wrist_rgb": [], "obs/proprio": [],

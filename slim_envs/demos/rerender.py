@@ -104,7 +104,7 @@ def run(job: RerenderJob) -> tuple[dict, bytes]:
     datasets = {**{f"obs/{v}": np.stack(frames[v]) for v in layout.VIEWS}, **copied, "states": np.stack(mapped)}
     attrs.update(condition=condition, image_size=size, render_mode=_WORKER["render_mode"],
                  image_codec=_WORKER["image_codec"] or codec_from_attrs(attrs),
-                 perturbation_seed=np.uint64(protocol.EpisodeSeeds(task, candidate, condition, "demo").perturbation),
+                 perturbation_seed=np.uint64(target.episode.seeds.perturbation),   # seeded_base_state's trial
                  rerendered_from=f"{Path(job.source).name}/{job.demo}", interpenetration_steps=int(overlapping))
     record = {"task": task, "condition": condition, "candidate": job.out_index, "score": float(attrs["score"]),
               "error": None, "interpenetration_steps": int(overlapping), "steps": len(states)}

@@ -14,7 +14,6 @@ import traceback
 
 import numpy as np
 
-from slim_envs import protocol
 from slim_envs.policies.base import PolicyFailure, adapt, validate_chunk
 
 
@@ -67,13 +66,17 @@ class _TimedCaller:
 
 
 def run_episode(env, policy, key: EpisodeKey, *, replan: int | None = None, policy_timeout_s: float | None = 60.0,
-                record_actions: bool = False, frame_callback=None, split: str = "test") -> dict:
-    """Run one episode and return its record (see DESIGN.md section 4). ``split`` names the trial stream
-    ``env`` was built for (slim_envs.make(..., split=)); the record's seeds come from it."""
+                record_actions: bool = False, frame_callback=None) -> dict:
+    """Run one episode and return its record (see DESIGN.md section 4). ``env`` plays ``key``'s trial of its
+    own seed stream (slim_envs.make(..., split=)); the record's seeds are its episode's."""
+    episode = env.episode
+    if not episode.matches(key.task, key.condition):
+        raise ValueError(f"episode {key.as_id()} cannot run in an environment of "
+                         f"{episode.task_id}/{episode.condition_name}")
     env.set_trial(key.trial)
     policy = adapt(policy)
     call = _TimedCaller(policy_timeout_s)
-    seeds = protocol.EpisodeSeeds(key.task, key.trial, key.condition, split)
+    seeds = episode.seeds
     actions: list[np.ndarray] = []
     policy_time = sim_time = 0.0
     error = None

@@ -119,8 +119,7 @@ def _worker_run(key: EpisodeKey) -> dict:
     # An isolated policy times its own calls (and kills a hung process); a thread here would only add a hop.
     timeout_s = None if cfg.isolate else cfg.policy_timeout_s
     record = run_episode(env, policy, key, replan=cfg.replan, policy_timeout_s=timeout_s,
-                         record_actions=cfg.record_actions, frame_callback=video.add if video else None,
-                         split=cfg.split)
+                         record_actions=cfg.record_actions, frame_callback=video.add if video else None)
     if video is not None:
         record["video_path"] = str(video_relpath(key)) if video.close() else None
     if record.get("error"):

@@ -41,7 +41,7 @@ def task_facts(tasks) -> tuple[dict, dict, list[str]]:
 
 def check_seeds(rec: dict, where: str, problems: list[str]) -> None:
     task, cond, trial = rec["task"], rec["condition"], rec["trial"]
-    expected = protocol.EpisodeSeeds(task, trial, cond).record()
+    expected = protocol.episode_seeds(task, trial, cond).record()
     functions = {"seed": "layout_seed", "perturbation_seed": "perturbation_seed", "policy_seed": "policy_seed"}
     for field, want in expected.items():
         func = functions[field]

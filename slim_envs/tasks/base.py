@@ -1,11 +1,12 @@
 """Shared machinery of the tabletop tasks; a concrete task is one file implementing a few hooks.
 
 The task does not build the world: ``slim_envs.env.make`` builds the Scene (``slim_envs.scene``: arena,
-robot, physics options), the task adds its objects to it, and the condition edits it afterwards.
+robot, physics options), the task adds its objects to it, and the condition edits it afterwards. The task
+knows nothing of conditions, seeds or trials: the episode (``slim_envs.episode_state.Episode``) owns those,
+calls ``initialize_layout`` with the trial's layout generator and applies the condition.
 
 Hooks a task implements (see ``carrot_in_bowl.py`` for the pattern):
-- ``build_scene(self)``: create props and add them with ``self.add_object`` (they join ``self.scene``;
-  before compile).
+- ``build_scene(self)``: create props and add them with ``self.scene.add_object`` (before compile).
 - ``initialize_layout(self, physics, rng)``: place the task objects for this trial (after compile).
 - ``evaluate(self, physics) -> dict[str, bool]``: the task's named flags at this instant.
 - ``task_privileged(self, physics) -> dict``: extra privileged facts for experts (optional).
@@ -14,7 +15,8 @@ Hooks a task implements (see ``carrot_in_bowl.py`` for the pattern):
 
 The base class latches milestones (a milestone counts once it was verified at any step), derives the
 score (furthest milestone), terminates on full completion, and provides the privileged observation
-(task object poses), the layout digest and the final-state digest.
+(task object poses), the layout digest and the final-state digest. The task objects and their geometry
+are the Scene's (``self.scene.add_object``, ``self.scene.collision_points``, ...).
 """
 from __future__ import annotations
 
@@ -27,7 +29,6 @@ from dm_control import composer
 from dm_control.rl import control
 from dm_env import specs
 
-from slim_envs import protocol
 from slim_envs.scene import PHYSICS_TIMESTEP, Scene
 from slim_envs.spec import ACTION_DIM, CONTROL_DT
 
@@ -53,7 +54,7 @@ class TaskInfo:
 
 
 class TableTask(composer.Task):
-    """A tabletop task with the Jaco robot, a fixed trial seed and latched milestones."""
+    """A tabletop task with the Jaco robot and latched milestones."""
 
     INFO: TaskInfo
     #: physics substeps between calls of ``check_substeps`` (None: the task has no in-step check)
@@ -69,14 +70,11 @@ class TableTask(composer.Task):
             raise TypeError(f"{cls.__name__}.SUBSTEP_CHECK_EVERY = {every} must be a positive divisor of the "
                             f"{N_SUBSTEPS} physics substeps per control step")
 
-    def __init__(self, scene: Scene, condition, *, trial: int = 0, stream: str = "test"):
-        """The task's objects join ``scene`` (``build_scene``); ``slim_envs.env.make`` built the scene
-        and applies ``condition`` to it afterwards. ``stream``: "test", "val" or "demo" (the seeds)."""
+    def __init__(self, scene: Scene):
+        """The task's objects join ``scene`` (``build_scene``); ``slim_envs.env.make`` built the scene and
+        its episode applies the condition to it afterwards."""
         self.scene = scene
         self.build_scene()
-        self.condition = condition
-        self._trial = trial
-        self._stream = protocol.check_name("seed stream", stream, protocol.SEED_STREAMS)
         self.set_timesteps(control_timestep=CONTROL_DT, physics_timestep=PHYSICS_TIMESTEP)
         self._reset_episode_state()
 
@@ -85,22 +83,10 @@ class TableTask(composer.Task):
         """A fresh Scene for this task (arena, robot, physics options; no task objects yet)."""
         return Scene(cls.INFO.id, cls.INFO.instruction, cls.COLOUR_NAMED)
 
-    # The scene's parts, under the names the task files use.
-    @property
-    def arena(self):
-        return self.scene.arena
-
     @property
     def robot(self):
+        """The Scene's robot (the task files' and experts' tests' name for it)."""
         return self.scene.robot
-
-    @property
-    def task_objects(self) -> dict:
-        return self.scene.task_objects
-
-    @property
-    def static_objects(self) -> dict:
-        return self.scene.static_objects
 
     # ----------------------------------------------------------------- hooks for concrete tasks
     def build_scene(self) -> None:
@@ -118,60 +104,9 @@ class TableTask(composer.Task):
     def check_substeps(self, physics) -> None:
         """Called every ``SUBSTEP_CHECK_EVERY`` substeps inside a control step, positions up to date."""
 
-    # ----------------------------------------------------------------- the scene's free bodies (for the task
-    # files; conditions use the Scene itself, extra bodies included: scene.attach_free)
-    def add_object(self, name: str, entity: composer.Entity, free: bool = True) -> composer.Entity:
-        return self.scene.add_object(name, entity, free)
-
-    @property
-    def all_objects(self) -> dict[str, composer.Entity]:
-        """Free and static task objects: together they define the layout (digest, privileged poses,
-        keep-out areas for distractors)."""
-        return self.scene.all_objects
-
-    def collision_points(self, physics, entity) -> np.ndarray:
-        return self.scene.collision_points(physics, entity)
-
-    def rest_height(self, physics, entity) -> float:
-        return self.scene.rest_height(physics, entity)
-
-    def footprint(self, physics, entity) -> float:
-        return self.scene.footprint(physics, entity)
-
-    def world_outline(self, physics, entity) -> np.ndarray:
-        return self.scene.world_outline(physics, entity)
-
-    def body_geoms(self, physics, entity) -> np.ndarray:
-        return self.scene.body_geoms(physics, entity)
-
     @property
     def root_entity(self):
-        return self.arena
-
-    @property
-    def trial(self) -> int:
-        return self._trial
-
-    @property
-    def instruction(self) -> str:
-        """This episode's instruction: the task's, unless a condition rewrote it (``language``)."""
-        return self.scene.instruction
-
-    def set_trial(self, trial: int) -> None:
-        """Select the trial replayed by every following reset (the model is unchanged)."""
-        self._trial = int(trial)
-
-    @property
-    def seeds(self) -> protocol.EpisodeSeeds:
-        """The seeds of the selected trial (the episode record reports the same ones)."""
-        return protocol.EpisodeSeeds(self.INFO.id, self._trial, self.condition_name, self._stream)
-
-    def layout_rng(self) -> np.random.Generator:
-        return np.random.default_rng(self.seeds.layout)
-
-    @property
-    def condition_name(self) -> str:
-        return self.condition.name
+        return self.scene.arena
 
     def action_spec(self, physics):
         return specs.BoundedArray((ACTION_DIM,), np.float32, -1.0, 1.0, name="action")
@@ -181,25 +116,13 @@ class TableTask(composer.Task):
         self.robot.after_compile(physics)
         self.scene.after_compile(physics)
         self._mask_cache = {}
-        self._table_geoms = np.array([int(physics.bind(self.arena.table_top).element_id)])
+        self._table_geoms = np.array([int(physics.bind(self.scene.arena.table_top).element_id)])
 
     def initialize_episode(self, physics, random_state):
+        """The episode's counters and the robot's home pose; the episode lays out the trial next
+        (``Episode.initialize``, the environment's hook after this one)."""
         self._reset_episode_state()
         self.robot.initialize_episode(physics)
-        self.initialize_layout(physics, self.layout_rng())
-        mujoco.mj_forward(physics.model.ptr, physics.data.ptr)
-        self.layout_digest = self._compute_layout_digest(physics)
-        scene = self.scene
-        scene.instruction, scene.episode = self.INFO.instruction, {}
-        for part, seeds in self.component_seeds():
-            part.initialize_episode(scene, physics, np.random.default_rng(seeds.perturbation))
-        mujoco.mj_forward(physics.model.ptr, physics.data.ptr)
-
-    def component_seeds(self) -> list[tuple]:
-        """(condition, its EpisodeSeeds) for each single condition applied: a composition's parts draw
-        from the seeds they have alone."""
-        return [(part, protocol.EpisodeSeeds(self.INFO.id, self._trial, part.name, self._stream))
-                for part in self.condition.components]
 
     def before_step(self, physics, action, random_state):
         self.robot.set_action(physics, action)
@@ -253,13 +176,12 @@ class TableTask(composer.Task):
         self.reached: dict[str, int] = {}     # milestone -> control step at which it was verified
         self._streaks: dict[str, int] = {}
         self.last_flags: dict[str, bool] = {}
-        self.layout_digest = ""
 
     # ----------------------------------------------------------------- observations and digests
     def object_pose(self, physics, name: str) -> tuple[np.ndarray, np.ndarray]:
         """World position and quaternion (w, x, y, z) of a task object, free or static."""
-        if name in self.static_objects:
-            body = self.scene.body_id(physics, self.static_objects[name])
+        if name in self.scene.static_objects:
+            body = self.scene.body_id(physics, self.scene.static_objects[name])
             data = physics.data.ptr
             return data.xpos[body].copy(), data.xquat[body].copy()
         adr, _ = self.scene.free_addresses(name)
@@ -268,8 +190,9 @@ class TableTask(composer.Task):
 
     def object_addresses(self, name: str) -> tuple[int, int]:
         """(qpos address, dof address) of a free task object's joint: 7 qpos (xyz, wxyz), 6 dofs."""
-        if name not in self.task_objects:
-            raise KeyError(f"{name!r} is not a free task object; free task objects: {', '.join(self.task_objects)}")
+        if name not in self.scene.task_objects:
+            raise KeyError(f"{name!r} is not a free task object; free task objects: "
+                           f"{', '.join(self.scene.task_objects)}")
         return self.scene.free_addresses(name)
 
     def set_object_pose(self, physics, name: str, pos, quat) -> None:
@@ -282,7 +205,7 @@ class TableTask(composer.Task):
 
     def privileged(self, physics) -> dict:
         out: dict = {"task": self.INFO.id}
-        for name in self.all_objects:
+        for name in self.scene.all_objects:
             pos, quat = self.object_pose(physics, name)
             out[f"{name}_pos"] = pos
             out[f"{name}_quat"] = quat
@@ -291,9 +214,11 @@ class TableTask(composer.Task):
         out["proprio"] = self.robot.proprio(physics)
         return out
 
-    def _compute_layout_digest(self, physics) -> str:
+    def compute_layout_digest(self, physics) -> str:
+        """sha256 of the task objects' poses (free and static, by name): equal across the conditions of
+        one trial (the episode takes it right after the layout)."""
         h = hashlib.sha256()
-        for name in sorted(self.all_objects):
+        for name in sorted(self.scene.all_objects):
             pos, quat = self.object_pose(physics, name)
             h.update(name.encode())
             h.update(np.round(np.concatenate([pos, quat]), 12).astype("<f8").tobytes())
@@ -328,6 +253,10 @@ class TableTask(composer.Task):
         g2 = contact.geom2
         a, b = self._geom_mask(physics, geoms_a), self._geom_mask(physics, geoms_b)
         return int(np.count_nonzero((a[g1] & b[g2]) | (a[g2] & b[g1])))
+
+    def body_geoms(self, physics, entity) -> np.ndarray:
+        """Collision geoms of an entity (the Scene's, cached there), the unit the contact tests count in."""
+        return self.scene.body_geoms(physics, entity)
 
     def held_by_hand(self, physics, entity) -> bool:
         """At least two fingers touch the object (a pinch)."""

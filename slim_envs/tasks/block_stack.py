@@ -90,13 +90,13 @@ class BlockStack(TableTask):
         self.blocks = {}
         for color in COLORS:
             block = make_prop("block", color=color, model_name=f"{color}_block", solref=BLOCK_SOLREF)
-            self.blocks[color] = self.add_object(color, block)
+            self.blocks[color] = self.scene.add_object(color, block)
 
     def initialize_layout(self, physics, rng: np.random.Generator) -> None:
         points = sample_separated(rng, len(COLORS), REGION_LOW, REGION_HIGH, MIN_SEPARATION)
         for color, xy in zip(COLORS, points):
             place_on_table(physics, self, color, xy, yaw=rng.uniform(0.0, 2 * np.pi),
-                           z=self.rest_height(physics, self.blocks[color]))
+                           z=self.scene.rest_height(physics, self.blocks[color]))
 
     # ----------------------------------------------------------------- milestones
     def _upright(self, physics, color: str) -> bool:

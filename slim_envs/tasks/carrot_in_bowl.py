@@ -52,9 +52,10 @@ class CarrotInBowl(TableTask):
         self.carrot_spec = prop_spec("carrot")
         self.bowl_spec = prop_spec("bowl")
         # A two-point pinch of a round root can only resist it pivoting through torsional friction.
-        self.carrot = self.add_object("carrot", make_prop("carrot", friction=CARROT_FRICTION, solref=CARROT_SOLREF,
-                                                          solimp=CARROT_SOLIMP, solmix=CARROT_SOLMIX))
-        self.bowl = self.add_object("bowl", make_prop("bowl", solref=CARROT_SOLREF))
+        self.carrot = self.scene.add_object("carrot", make_prop("carrot", friction=CARROT_FRICTION,
+                                                                solref=CARROT_SOLREF, solimp=CARROT_SOLIMP,
+                                                                solmix=CARROT_SOLMIX))
+        self.bowl = self.scene.add_object("bowl", make_prop("bowl", solref=CARROT_SOLREF))
 
     def initialize_layout(self, physics, rng: np.random.Generator) -> None:
         (carrot_xy, bowl_xy) = sample_separated(rng, 2, REGION_LOW, REGION_HIGH, MIN_SEPARATION)

@@ -86,7 +86,7 @@ class PlateStack(TableTask):
         for k, (name, color) in enumerate(zip(PLATES, PLATE_COLORS)):
             plate = make_prop("plate", model_name=name, color=color, friction=friction, solref=PLATE_SOLREF,
                               solimp=PLATE_SOLIMP, solmix=PLATE_SOLMIX)
-            self.plates[name] = self.add_object(name, plate)
+            self.plates[name] = self.scene.add_object(name, plate)
             # Apart in the model's default pose too: physics.reset() puts every free body there before
             # the layout is applied, and three plates inside each other overflow the constraint arena.
             self.scene.frames[id(plate)].pos = DEFAULT_POSES[k]

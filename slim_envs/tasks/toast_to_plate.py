@@ -76,10 +76,10 @@ class ToastToPlate(TableTask):
         self.toaster_spec = prop_spec("toaster")
         self.toast_spec = prop_spec("toast")
         self.plate_spec = prop_spec("plate")
-        self.toaster = self.add_object("toaster", make_prop("toaster"))
-        self.toast = self.add_object("toast", make_prop("toast", friction=TOAST_FRICTION, solref=TOAST_SOLREF,
-                                                        solimp=TOAST_SOLIMP, solmix=TOAST_SOLMIX))
-        self.plate = self.add_object("plate", make_prop("plate"))
+        self.toaster = self.scene.add_object("toaster", make_prop("toaster"))
+        self.toast = self.scene.add_object("toast", make_prop("toast", friction=TOAST_FRICTION, solref=TOAST_SOLREF,
+                                                              solimp=TOAST_SOLIMP, solmix=TOAST_SOLMIX))
+        self.plate = self.scene.add_object("plate", make_prop("plate"))
         self._toast_points_cache = None
 
     # ------------------------------------------------------------------ layout
@@ -114,7 +114,7 @@ class ToastToPlate(TableTask):
     def _toast_points(self, physics) -> np.ndarray:
         """The toast's collision points in its own frame (fixed by the model: computed once)."""
         if self._toast_points_cache is None:
-            self._toast_points_cache = self.collision_points(physics, self.toast)
+            self._toast_points_cache = self.scene.collision_points(physics, self.toast)
         return self._toast_points_cache
 
     def toaster_top_z(self, physics) -> float:

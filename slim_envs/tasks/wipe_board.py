@@ -97,15 +97,15 @@ class WipeBoard(TableTask):
         self.board_spec = prop_spec("whiteboard")
         self.eraser_spec = prop_spec("eraser")
         self.board = make_prop("whiteboard")
-        self.add_object("whiteboard", self.board, free=False)
-        self.eraser = self.add_object("eraser", make_prop("eraser"))
+        self.scene.add_object("whiteboard", self.board, free=False)
+        self.eraser = self.scene.add_object("eraser", make_prop("eraser"))
         felt, handle = self.eraser.collision_geoms      # prop.json: collision_0 the felt block, 1 the handle
         felt.friction, felt.priority = FELT_FRICTION, FELT_PRIORITY
         handle.friction = HANDLE_FRICTION
         self._felt_geom_el = felt
         for geom in self.robot.hand.mjcf_model.find_all("geom"):
-            self.arena.mjcf_model.contact.add("pair", geom1=felt, geom2=geom, condim=4, solref=FELT_HAND_SOLREF,
-                                              solimp=FELT_HAND_SOLIMP, friction=FELT_HAND_FRICTION)
+            self.scene.arena.mjcf_model.contact.add("pair", geom1=felt, geom2=geom, condim=4, solref=FELT_HAND_SOLREF,
+                                                    solimp=FELT_HAND_SOLIMP, friction=FELT_HAND_FRICTION)
         self._cell_xy = self._grid_cells()
         surface_z = self.board_spec.dims["surface_z"]
         self._cell_geom_els = [
