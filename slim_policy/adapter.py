@@ -3,15 +3,18 @@
 Registered as the ``slim`` entry point of group ``slim_envs.policies``: ``slim:SPEC`` on the command line
 calls ``policy_from_spec(SPEC)``. SPEC is a checkpoint directory, its model.safetensors or a run directory
 (see slim_policy.checkpoint), optionally followed by ``?key=value&...`` with keys
-``device`` (cpu | cuda), ``dtype`` (fp32 | bf16), ``seed`` (int), ``threads`` (int), ``noise_scale``
+``device`` (cpu | cuda), ``dtype`` (fp32 | bf16), ``seed`` (int: the sampling seed of an episode whose
+caller passes none), ``threads`` (int), ``noise_scale``
 (float in (0, 1]: the sampling temperature, see slim_policy.sampling.initial_noise), ``flow_steps`` (int:
 steps per chunk instead of the checkpoint's ``num_flow_steps``), ``integrator`` (euler | midpoint, see
 slim_policy.flow.INTEGRATORS; midpoint makes two velocity calls a step), ``gripper`` (continuous | binary:
 binary sends the sign of the predicted closure, fully open or fully closed), ``language_path``
 (T5-small dir) and ``lang_cache`` (on-disk embedding cache dir), e.g. ``slim:runs/a?device=cuda&dtype=bf16``.
 
-Each episode is reproducible on its own: ``reset`` reseeds the sampling noise generator, so a trial's
-actions do not depend on which episodes ran before it.
+Each episode is reproducible on its own: ``reset(instruction, seed=)`` reseeds the sampling noise generator
+with the episode's seed, which the evaluation runner takes from the protocol (``policy_seed``, the one the
+episode record reports), so a trial's actions depend on its seed alone, never on which episodes ran before
+it. Without a seed (a caller outside the runner) the spec's ``seed`` is used.
 """
 from __future__ import annotations
 
@@ -122,13 +125,17 @@ class SlimPolicy(Policy):
                      "integrator": self.integrator, "gripper": self.gripper,
                      "language_encoder": self.model.cfg.language.encoder, "device": self.device,
                      "dtype": str(next(self.model.parameters()).dtype).removeprefix("torch."),
-                     "seed": self.seed, "noise_scale": self.noise_scale})
+                     # The sampling seed: each episode's own (its record's policy_seed); ``seed`` is the one
+                     # used when a caller passes none.
+                     "seed": self.seed, "seed_per_episode": True, "noise_scale": self.noise_scale})
         return meta
 
-    def reset(self, instruction: str) -> None:
+    def reset(self, instruction: str, seed: int | None = None) -> None:
+        """Start an episode: its instruction, and its sampling seed (``seed``, the protocol's per-episode
+        policy seed when the runner calls; the spec's ``seed`` when None)."""
         self._instruction = str(instruction)
         self.language.embed(self._instruction)       # encode once per episode, cached afterwards
-        self.generator.manual_seed(self.seed)
+        self.generator.manual_seed(self.seed if seed is None else int(seed))
 
     def act(self, observation: Mapping[str, Any]) -> np.ndarray:
         instruction = observation.get("instruction", self._instruction)

@@ -87,6 +87,30 @@ def test_episodes_are_reproducible(ckpt):
     np.testing.assert_array_equal(policy.act(_obs(1, "stack the blocks")), first[0])
 
 
+def test_the_episode_seed_is_the_one_used(ckpt):
+    """reset(instruction, seed=) seeds the episode's sampling noise: the same seed gives the same chunk
+    whatever the spec's seed or the episodes before, another seed another chunk, and no seed the spec's."""
+    _, path, _ = ckpt
+    big = 2 ** 64 - 1   # protocol seeds are 64-bit
+    a, b = SlimPolicy.load(path, seed=3), SlimPolicy.load(path, seed=11)
+    obs = _obs(1, "stack the blocks")
+    a.reset("stack the blocks", seed=big)
+    a.act(obs)                                          # an earlier call must not matter
+    a.reset("stack the blocks", seed=big)
+    b.reset("stack the blocks", seed=big)
+    np.testing.assert_array_equal(a.act(obs), b.act(obs))
+    b.reset("stack the blocks", seed=5)
+    other = b.act(obs)
+    a.reset("stack the blocks", seed=big)
+    assert not np.array_equal(other, a.act(obs))
+    a.reset("stack the blocks")
+    spec_seeded = a.act(obs)
+    c = SlimPolicy.load(path, seed=3)
+    c.reset("stack the blocks", seed=3)
+    np.testing.assert_array_equal(spec_seeded, c.act(obs))
+    assert a.metadata()["seed_per_episode"] is True
+
+
 def test_bad_observations_are_named(ckpt):
     _, path, _ = ckpt
     policy = SlimPolicy.load(path)
