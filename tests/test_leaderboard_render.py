@@ -46,7 +46,8 @@ def test_submitted_text_is_escaped_in_html_and_markdown(board):
     assert "&lt;script&gt;alert(&quot;x&quot;)&lt;/script&gt; &amp; co" in page
     assert not re.search(r"<script", page, re.I) and "<img src=x" not in page
     md = format_markdown(board)
-    assert "&lt;script&gt;alert(&quot;x&quot;)&lt;/script&gt; &amp; co" in md and "<script" not in md
+    assert "&lt;script&gt;alert(\"x\")&lt;/script&gt; &amp; co" in md and "<script" not in md
+    assert "&quot;" not in md and "&#x27;" not in md   # quotes stay quotes in Markdown (HTML escaping is the page's)
     assert r"\| \*bold\*" in md   # a pipe in notes cannot break the table
 
 
@@ -106,3 +107,9 @@ def test_the_page_shows_table_and_chart_in_headless_chromium(board, tmp_path):
     assert img.shape[:2] == (1300, 1300)
     # The chart is drawn: bars of the first two entries' colours cover a visible area of the page.
     assert _near(img, TAB_BLUE) > 2000 and _near(img, TAB_ORANGE) > 2000
+
+
+def test_markdown_keeps_quotes_as_quotes():
+    from slim_envs.leaderboard.tables import md_escape
+    assert md_escape("the protocol's \"upper\" reference") == "the protocol's \"upper\" reference"
+    assert md_escape("a <b> & c") == "a &lt;b&gt; &amp; c"

@@ -82,8 +82,10 @@ def format_text(board: Board) -> str:
 
 
 def md_escape(text: str) -> str:
-    """User text safe inside a Markdown table cell: HTML escaped, pipes and emphasis characters quoted."""
-    text = html.escape(" ".join(str(text).split()))
+    """User text safe inside a Markdown table cell: the characters that open HTML (``<``, ``>``, ``&``) as
+    entities, pipes and emphasis characters quoted. Quotes stay as they are (``it's``): Markdown shows an
+    entity like ``&#x27;`` literally inside code and some viewers, and quotes open nothing outside a tag."""
+    text = html.escape(" ".join(str(text).split()), quote=False)
     return re.sub(r"([\\|*_`\[\]])", r"\\\1", text)
 
 
