@@ -17,8 +17,25 @@ from typing import Any, Mapping
 OBJECTIVES = ("policy", "idm", "fdm")
 TAU_SAMPLERS = ("uniform", "beta")
 # Visual encoders (built through slim_policy.encoders): the paper's DINOv2-shaped ViT, or a small
-# ResNet-style conv net for from-scratch training on small data (slim_policy.conv_encoder).
+# ResNet-style conv net for from-scratch training on small data (slim_policy.conv_encoder). The declared
+# kinds; each encoder class registers under its kind where it is defined (register_vision_encoder).
 VISION_KINDS = ("vit", "conv")
+#: kind -> encoder class, filled by the encoder modules (slim_policy.encoders imports them all)
+VISION_ENCODERS: dict[str, type] = {}
+
+
+def register_vision_encoder(kind: str):
+    """Class decorator: ``@register_vision_encoder("conv")`` on the encoder that ``VisionConfig(kind=...)``
+    builds (``cls(cfg)``); the kind must be declared in VISION_KINDS and registered once."""
+    def decorate(cls):
+        if kind not in VISION_KINDS:
+            raise ValueError(f"{cls.__name__} registers vision kind {kind!r}, which VISION_KINDS does not declare")
+        if VISION_ENCODERS.get(kind, cls) is not cls:
+            raise ValueError(f"vision kind {kind!r} is registered twice ({VISION_ENCODERS[kind].__name__}, "
+                             f"{cls.__name__})")
+        VISION_ENCODERS[kind] = cls
+        return cls
+    return decorate
 
 
 @dataclass(frozen=True)

@@ -29,7 +29,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from slim_policy.config import VisionConfig
+from slim_policy.config import VisionConfig, register_vision_encoder
 
 INIT_STD = 0.02
 MIN_CHANNELS = 16
@@ -87,6 +87,7 @@ class SpatialSoftmaxKeypoints(nn.Module):
         return torch.cat([ex, ey], dim=-1)                                                  # (N, 2K)
 
 
+@register_vision_encoder("conv")
 class ConvEncoder(nn.Module):
     def __init__(self, cfg: VisionConfig):
         super().__init__()

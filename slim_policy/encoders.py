@@ -7,12 +7,10 @@ from __future__ import annotations
 
 from torch import nn
 
-from slim_policy.config import VisionConfig
-from slim_policy.conv_encoder import ConvEncoder
-from slim_policy.vision import VisionTransformer
-
-ENCODERS: dict[str, type[nn.Module]] = {"vit": VisionTransformer, "conv": ConvEncoder}
+# Imported for their registrations (each encoder class registers its kind where it is defined).
+from slim_policy import conv_encoder, vision  # noqa: F401
+from slim_policy.config import VISION_ENCODERS, VisionConfig
 
 
 def build_vision_encoder(cfg: VisionConfig) -> nn.Module:
-    return ENCODERS[cfg.kind](cfg)
+    return VISION_ENCODERS[cfg.kind](cfg)

@@ -14,7 +14,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from slim_policy.config import VisionConfig
+from slim_policy.config import VisionConfig, register_vision_encoder
 
 # DINOv2 was trained on ImageNet-normalised RGB.
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
@@ -111,6 +111,7 @@ class Block(nn.Module):
         return x + self.ls2(self.mlp(self.norm2(x)))
 
 
+@register_vision_encoder("vit")
 class VisionTransformer(nn.Module):
     def __init__(self, cfg: VisionConfig):
         super().__init__()

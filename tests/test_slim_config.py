@@ -85,3 +85,13 @@ def test_checkpoints_written_before_vision_kind_load_as_vit():
     del data["vision"]["depth"]
     with pytest.raises(ValueError, match=r"config.vision: missing field\(s\) \['depth'\]"):
         C.config_from_dict(data)
+
+
+def test_every_declared_vision_kind_has_its_registered_encoder():
+    from slim_policy import encoders  # noqa: F401 - imports every encoder module, which registers it
+    from slim_policy.config import VISION_ENCODERS, VISION_KINDS, register_vision_encoder
+    assert set(VISION_ENCODERS) == set(VISION_KINDS)
+    with pytest.raises(ValueError, match="does not declare"):
+        register_vision_encoder("resnet")(type("Resnet", (), {}))
+    with pytest.raises(ValueError, match="registered twice"):
+        register_vision_encoder("conv")(type("OtherConv", (), {}))

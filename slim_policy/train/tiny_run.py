@@ -51,12 +51,27 @@ from pathlib import Path
 
 import torch
 
+from slim_envs.demos.generate import DemoConfig, generate, report_table
+from slim_envs.demos.info import collect, write_stats
+from slim_envs.protocol import TASKS
 from slim_policy.train.config import PRECISIONS
 from slim_policy.train.loop import train
 from slim_policy.train.config import get_train_config
 from slim_policy.train.options import TrainOptions
 
 STAGE1_STEPS, STAGE2_STEPS = 2000, 12000
+
+
+def make_demos(out: Path, per_task: int, image_size: int, workers: int) -> bool:
+    """The nominal demonstrations of every task in ``out`` (generated, or resumed there) with their
+    normalisation statistics, through the demos API; False (with the report printed) if a task fell short."""
+    reports = generate(DemoConfig(tasks=TASKS, conditions=("nominal",), per_task=per_task, out=str(out),
+                                  workers=workers, image_size=image_size))
+    print(report_table(reports), flush=True)
+    if any(r.status != "built" for r in reports):
+        return False
+    write_stats(str(out), collect(str(out)))
+    return True
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -86,14 +101,10 @@ def main(argv: list[str] | None = None) -> int:
                    help="torch threads (default 2; use 1 when another job shares a 2-core CPU)")
     p.add_argument("--device", default=None)
     args = p.parse_args(argv)
-    from slim_envs.cli import main as envs_main
-
     out = Path(args.out)
     demos = Path(args.demos) if args.demos else out / "demos"
-    code = envs_main(["demos", "--tasks", "all", "--per-task", str(args.per_task), "--image-size",
-                      str(args.image_size), "--out", str(demos), "--workers", str(args.demo_workers)])
-    if code:
-        return code
+    if not make_demos(demos, args.per_task, args.image_size, args.demo_workers):
+        return 1
     torch.set_num_threads(args.threads)
     overrides = (f"train.precision={args.precision}",) if args.precision else ()
     cache = get_train_config(args.config).frame_cache if args.frame_cache is None else args.frame_cache
