@@ -9,4 +9,6 @@ this import fails with a MissingExtra that says so.
 """
 from slim_envs.extras import require
 
-require("policy", "the SLIM policy (slim_policy)")
+# torch alone: the GPU training box (scripts/gpu_train.sh) trains from packed embeddings, without the
+# language-encoder packages; the encoder that needs them says so when it is built.
+require("policy", "the SLIM policy (slim_policy)", ("torch",))
