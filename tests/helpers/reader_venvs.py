@@ -1,20 +1,12 @@
 """Scratch virtualenvs with lerobot and robomimic, for the slow tests that read our exports with the
 readers' own code. Neither package is a dependency of slim-bench; the venvs live outside the repository
-($SLIM_LEROBOT_VENV, default /tmp/lerobot-venv; $SLIM_ROBOMIMIC_VENV, default /tmp/robomimic-venv) and
-are built on first use (minutes), then reused.
+and are built on first use (minutes), then reused.
 
-Why these pins (seen on this machine, Python 3.11, x86_64):
-- lerobot 0.4.4 asks for torch < 2.11 and torchcodec < 0.11, but the torch builds on this machine's disk
-  are 2.13.0 (CPU) and 2.14.1 (with torchvision 0.29.1), both for Python 3.11; PyPI's torch is a
-  multi-GB CUDA download, and PyPI's torchvision fails to import beside the 2.13.0 CPU build. So
-  lerobot goes in with --no-deps on torch 2.14.1 + torchvision 0.29.1 + torchcodec 0.14.0 (the release
-  built for torch 2.14), with the rest of its run-time dependencies listed below. Python 3.11 rather
-  than 3.12 because those wheels are cp311 (lerobot itself needs >= 3.10).
-- torchvision 0.29 has no video reader, so lerobot decodes with torchcodec, which loads the system's
-  FFmpeg libraries (Debian: libavcodec59 libavformat59 libavutil57 libswscale6 libswresample4 libavdevice59
-  libavfilter8).
-- robomimic 0.3.0 goes in with --no-deps (its egl_probe dependency builds from source with cmake); the
-  dataset code needs only torch (2.13.0 from disk), h5py, numpy, psutil, tqdm and termcolor.
+- lerobot: the one virtualenv that reads, trains and serves, slim_lerobot/venv.py (its recipe and why
+  each pin; $SLIM_LEROBOT_VENV, default ~/.cache/slim-bench/lerobot-venv).
+- robomimic ($SLIM_ROBOMIMIC_VENV, default /tmp/robomimic-venv): robomimic 0.3.0 goes in with --no-deps
+  (its egl_probe dependency builds from source with cmake); the dataset code needs only torch (2.13.0
+  from disk), h5py, numpy, psutil, tqdm and termcolor.
 """
 from __future__ import annotations
 
@@ -24,22 +16,18 @@ import sys
 import time
 from pathlib import Path
 
-LEROBOT_VENV = Path(os.environ.get("SLIM_LEROBOT_VENV", "/tmp/lerobot-venv"))
+from slim_lerobot import venv as lerobot_venv
+
+LEROBOT_VENV = lerobot_venv.venv_path()
 ROBOMIMIC_VENV = Path(os.environ.get("SLIM_ROBOMIMIC_VENV", "/tmp/robomimic-venv"))
-LEROBOT_STEPS = (
-    ("torch==2.14.1", "torchvision==0.29.1"),
-    ("--no-deps", "lerobot==0.4.4", "torchcodec==0.14.0"),
-    ("datasets>=4,<5", "huggingface-hub>=0.34.2,<0.36", "av>=15,<16", "accelerate>=1.10,<2", "jsonlines",
-     "packaging<26", "einops", "deepdiff", "termcolor", "imageio[ffmpeg]", "draccus==0.10.0",
-     "opencv-python-headless<4.13", "gymnasium>=1.1.1,<2", "pandas"),
-)
-LEROBOT_CHECK = "import torchcodec.decoders, lerobot.datasets.lerobot_dataset"
+LEROBOT_STEPS = lerobot_venv.STEPS
+LEROBOT_CHECK = lerobot_venv.CHECK
 ROBOMIMIC_STEPS = (
     ("torch==2.13.0", "h5py", "numpy", "psutil", "tqdm", "termcolor"),
     ("--no-deps", "robomimic==0.3.0"),
 )
 ROBOMIMIC_CHECK = "import robomimic.utils.dataset"
-FFMPEG_LIBS = "libavcodec59 libavformat59 libavutil57 libswscale6 libswresample4 libavdevice59 libavfilter8"
+FFMPEG_LIBS = lerobot_venv.FFMPEG_LIBS
 
 
 def _run(cmd, timeout=1800) -> subprocess.CompletedProcess:
