@@ -11,8 +11,8 @@ this session reaches the budget; the time after the last checkpoint is lost, so 
 a few minutes of steps.
 
 Wall time of a checkpoint = wall time of the checkpoint its session resumed from (0 for the first session)
-+ seconds from that session's start to the moment the checkpoint appeared (start-up, data loading and
-saving included). budget.json records it per checkpoint with the step, so samples seen = step x batch size,
++ seconds from that session's start to the moment the checkpoint was written (start-up, data loading and
+saving included; a session killed before it recorded its last checkpoint has it recorded on resume). budget.json records it per checkpoint with the step, so samples seen = step x batch size,
 and the checkpoint to score for a budget B is the last one whose wall time is <= B (``checkpoint_within``).
 
 Stdlib only; lerobot-train comes from the LeRobot virtualenv (slim_lerobot.venv) and runs offline.
@@ -36,6 +36,8 @@ STEPS = 999_999
 POLL_S = 5.0
 STOP_GRACE_S = 60.0
 BUDGET_FILE, LOG_FILE, TRAIN_DIR = "budget.json", "train.log", "train"
+TIME_FORMAT = "%Y-%m-%dT%H:%M:%S"     # local time; sessions start and end in it
+STEP_FILE = Path("training_state") / "training_step.json"   # lerobot-train writes it with every checkpoint
 
 
 def _load(run: Path) -> dict:
@@ -54,6 +56,25 @@ def _last_checkpoint(train_dir: Path) -> str | None:
     return os.readlink(link) if link.is_symlink() else None
 
 
+def _record_checkpoints(run: Path, state: dict, offset: float, start: float) -> bool:
+    """Add the checkpoints this session wrote (files newer than its start) to ``state``; True if any was new.
+    A checkpoint's wall time is the session's offset plus the time from the session's start to its
+    training_step.json being written; lerobot-train moves ``last`` to a checkpoint only once it is whole."""
+    added = False
+    for step_file in sorted((run / TRAIN_DIR / "checkpoints").glob(f"*/{STEP_FILE}")):
+        folder = step_file.parents[1]
+        name = folder.name
+        if folder.is_symlink():      # ``last``
+            continue
+        written = step_file.stat().st_mtime
+        if name in state["checkpoints"] or written < start:
+            continue
+        step = json.loads(step_file.read_text())["step"]
+        state["checkpoints"][name] = {"step": step, "wall_s": round(offset + written - start, 1)}
+        added = True
+    return added
+
+
 def checkpoint_within(run: Path, budget_s: float) -> tuple[str, dict] | None:
     """(checkpoint folder name, its record) of the last checkpoint saved within ``budget_s`` of wall time."""
     within = [(name, rec) for name, rec in _load(run)["checkpoints"].items() if rec["wall_s"] <= budget_s]
@@ -69,12 +90,19 @@ def command(run: Path, lerobot_args: list[str], python_bin: Path) -> tuple[list[
         if train_dir.exists():
             raise SystemExit(f"{train_dir} exists but holds no checkpoint yet: move it away to start afresh")
         if not lerobot_args:
-            raise SystemExit("nothing to resume in {run}: give lerobot-train's arguments after --")
+            raise SystemExit(f"nothing to resume in {run}: give lerobot-train's arguments after --")
         return [trainer, *lerobot_args, f"--output_dir={train_dir}", f"--steps={STEPS}"], 0.0
     if lerobot_args:
         raise SystemExit(f"{run} already has checkpoints: it resumes with the arguments it started with "
                          f"(lerobot-train's train_config.json); drop the arguments after --")
-    record = _load(run)["checkpoints"].get(last)
+    state = _load(run)
+    if last not in state["checkpoints"] and state["sessions"]:
+        # the latest session was ended before it could record its last checkpoint (killed): do it now
+        latest = state["sessions"][-1]
+        started = time.mktime(time.strptime(latest["started"], TIME_FORMAT))
+        if _record_checkpoints(run, state, float(latest["from_wall_s"]), started):
+            _save(run, state)
+    record = state["checkpoints"].get(last)
     if record is None:
         raise SystemExit(f"{BUDGET_FILE} has no wall time for checkpoint {last}; was it made by this runner?")
     config = train_dir / "checkpoints" / last / "pretrained_model" / "train_config.json"
@@ -88,36 +116,34 @@ def run(run_dir: Path, budget_s: float, lerobot_args: list[str], python_bin: Pat
         print(f"{run_dir}: the latest checkpoint is already at {offset:.0f} s of {budget_s:.0f} s; nothing to do")
         return 0
     state = _load(run_dir)
-    session = {"started": time.strftime("%Y-%m-%dT%H:%M:%S"), "from_wall_s": offset, "command": cmd}
+    session = {"started": time.strftime(TIME_FORMAT), "from_wall_s": offset, "command": cmd}
     state["sessions"].append(session)
     _save(run_dir, state)
     env = {**os.environ, **OFFLINE_ENV, "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1"),
            "MKL_NUM_THREADS": os.environ.get("MKL_NUM_THREADS", "1"), "PYTHONPATH": ""}
-    start = time.monotonic()
+    start = time.time()
     with open(run_dir / LOG_FILE, "a") as log:
         log.write(f"\n=== {session['started']} {' '.join(cmd)}\n")
         log.flush()
         proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True)
-        seen = _last_checkpoint(run_dir / TRAIN_DIR)
         stopped_by_budget = False
         try:
             while proc.poll() is None:
                 time.sleep(POLL_S)
-                last = _last_checkpoint(run_dir / TRAIN_DIR)
-                if last is not None and last != seen:
-                    seen = last
-                    step = json.loads((run_dir / TRAIN_DIR / "checkpoints" / last / "training_state" /
-                                       "training_step.json").read_text())["step"]
-                    state["checkpoints"][last] = {"step": step, "wall_s": round(offset + time.monotonic() - start, 1)}
+                if _record_checkpoints(run_dir, state, offset, start):
                     _save(run_dir, state)
-                if offset + time.monotonic() - start >= budget_s:
+                if offset + time.time() - start >= budget_s:
                     stopped_by_budget = True
                     _stop(proc)
                     break
         except KeyboardInterrupt:
             _stop(proc)
             raise
-    session.update({"ended": time.strftime("%Y-%m-%dT%H:%M:%S"), "seconds": round(time.monotonic() - start, 1),
+        finally:
+            # A checkpoint can land between the last poll and the stop: it is recorded too, at the time
+            # it was written (so past the budget, and never the one ``checkpoint_within`` picks for it).
+            _record_checkpoints(run_dir, state, offset, start)
+    session.update({"ended": time.strftime(TIME_FORMAT), "seconds": round(time.time() - start, 1),
                     "returncode": proc.returncode, "stopped_by_budget": stopped_by_budget})
     _save(run_dir, state)
     return 0 if stopped_by_budget else int(proc.returncode or 0)

@@ -233,11 +233,13 @@ def test_the_server_speaks_the_benchmarks_protocol(served):
 
 def _fake_trainer(bin_dir: Path, seconds_per_checkpoint: float) -> None:
     """A stand-in for lerobot-train that writes checkpoints the way it does (the runner's bookkeeping is
-    under test, not LeRobot): step folders under checkpoints/, ``last`` a relative symlink, then sleeps."""
+    under test, not LeRobot): step folders under checkpoints/ with training_state/training_step.json, then
+    ``last`` as a relative symlink; interrupted, it finishes the checkpoint it is saving (as a save in
+    progress does) and exits."""
     bin_dir.mkdir(parents=True)
     script = bin_dir / "lerobot-train"
     script.write_text(f"""#!{sys.executable}
-import json, os, sys, time
+import json, sys, time
 from pathlib import Path
 args = dict(a.lstrip('-').split('=', 1) for a in sys.argv[1:])
 if 'config_path' in args:
@@ -246,9 +248,7 @@ if 'config_path' in args:
 else:
     ckpts = Path(args['output_dir']) / 'checkpoints'
     step = 0
-while True:
-    time.sleep({seconds_per_checkpoint})
-    step += 10
+def save(step):
     folder = ckpts / f'{{step:06d}}'
     (folder / 'training_state').mkdir(parents=True)
     (folder / 'pretrained_model').mkdir()
@@ -256,26 +256,61 @@ while True:
     if (ckpts / 'last').is_symlink():
         (ckpts / 'last').unlink()
     (ckpts / 'last').symlink_to(folder.name)
+try:
+    while True:
+        time.sleep({seconds_per_checkpoint})
+        step += 10
+        save(step)
+except KeyboardInterrupt:
+    save(step + 1)
 """)
     script.chmod(0o755)
 
 
 def test_the_runner_stops_at_the_budget_and_resumes_from_the_last_checkpoint(tmp_path, monkeypatch):
     monkeypatch.setattr(lt, "POLL_S", 0.05)
-    _fake_trainer(tmp_path / "venv" / "bin", seconds_per_checkpoint=0.4)
+    bin_dir = tmp_path / "venv" / "bin"
+    _fake_trainer(bin_dir, seconds_per_checkpoint=0.4)
     run = tmp_path / "run"
-    assert lt.run(run, 1.5, ["--policy.type=act"], tmp_path / "venv" / "bin") == 0
+    assert lt.run(run, 1.5, ["--policy.type=act"], bin_dir) == 0
     first = json.loads((run / lt.BUDGET_FILE).read_text())
-    steps = sorted(rec["step"] for rec in first["checkpoints"].values())
-    assert steps[:2] == [10, 20] and first["sessions"][0]["stopped_by_budget"] is True
-    assert all(rec["wall_s"] <= 1.5 + 0.5 for rec in first["checkpoints"].values())
+    records = sorted(first["checkpoints"].values(), key=lambda r: r["step"])
+    assert [r["step"] for r in records[:2]] == [10, 20] and first["sessions"][0]["stopped_by_budget"] is True
+    # the checkpoint written while stopping is recorded too, past the budget
+    assert records[-1]["step"] % 10 == 1 and records[-1]["wall_s"] >= 1.5
+    assert [r["wall_s"] for r in records] == sorted(r["wall_s"] for r in records)
+    assert "last" not in first["checkpoints"]
     with pytest.raises(SystemExit, match="already has checkpoints"):
-        lt.run(run, 3.0, ["--policy.type=act"], tmp_path / "venv" / "bin")
-    assert lt.run(run, 3.0, [], tmp_path / "venv" / "bin") == 0
+        lt.run(run, 3.0, ["--policy.type=act"], bin_dir)
+    assert lt.run(run, 3.5, [], bin_dir) == 0
     second = json.loads((run / lt.BUDGET_FILE).read_text())
     assert "--resume=true" in second["sessions"][1]["command"]
-    assert second["sessions"][1]["from_wall_s"] == first["checkpoints"][max(first["checkpoints"])]["wall_s"]
-    assert max(rec["step"] for rec in second["checkpoints"].values()) > max(steps)
+    assert second["sessions"][1]["from_wall_s"] == records[-1]["wall_s"]
+    assert max(r["step"] for r in second["checkpoints"].values()) > records[-1]["step"]
     name, rec = lt.checkpoint_within(run, 1.5)
-    assert rec["wall_s"] <= 1.5 and name in first["checkpoints"]
+    assert rec == max((r for r in records if r["wall_s"] <= 1.5), key=lambda r: r["step"])
+    assert name in first["checkpoints"]
     assert lt.checkpoint_within(run, 0.01) is None
+
+
+def test_a_checkpoint_a_killed_session_left_unrecorded_is_recorded_on_resume(tmp_path, monkeypatch):
+    monkeypatch.setattr(lt, "POLL_S", 0.05)
+    bin_dir = tmp_path / "venv" / "bin"
+    _fake_trainer(bin_dir, seconds_per_checkpoint=0.3)
+    run = tmp_path / "run"
+    assert lt.run(run, 1.0, ["--policy.type=act"], bin_dir) == 0
+    state = json.loads((run / lt.BUDGET_FILE).read_text())
+    last = max(state["checkpoints"])
+    lost = state["checkpoints"].pop(last)            # as if the runner had been killed before recording it
+    (run / lt.BUDGET_FILE).write_text(json.dumps(state))
+    cmd, offset = lt.command(run, [], bin_dir)
+    assert "--resume=true" in cmd and last in cmd[1]
+    assert abs(offset - lost["wall_s"]) <= 1.0       # from the file's time; the session start has 1 s resolution
+
+
+def test_a_run_folder_without_checkpoints_or_arguments_is_refused(tmp_path):
+    with pytest.raises(SystemExit, match="nothing to resume"):
+        lt.command(tmp_path / "run", [], tmp_path)
+    (tmp_path / "run" / lt.TRAIN_DIR).mkdir(parents=True)
+    with pytest.raises(SystemExit, match="holds no checkpoint yet"):
+        lt.command(tmp_path / "run", ["--policy.type=act"], tmp_path)
