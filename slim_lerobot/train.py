@@ -150,12 +150,18 @@ def run(run_dir: Path, budget_s: float, lerobot_args: list[str], python_bin: Pat
 
 
 def _stop(proc: subprocess.Popen) -> None:
-    os.killpg(proc.pid, signal.SIGINT)    # lerobot-train's own process group (start_new_session)
+    # SIGTERM, not SIGINT: a job started in the background by a non-interactive shell ignores SIGINT, and
+    # so does the Python inside it. What lerobot-train did after its last checkpoint is lost either way.
+    os.killpg(proc.pid, signal.SIGTERM)    # lerobot-train's own process group (start_new_session)
     try:
         proc.wait(STOP_GRACE_S)
     except subprocess.TimeoutExpired:
         os.killpg(proc.pid, signal.SIGKILL)
         proc.wait()
+
+
+def _interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -169,6 +175,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(own)
     if args.budget_s <= 0:
         parser.error(f"--budget-s must be positive, got {args.budget_s:g}")
+    # Stopping the runner (kill, the end of a session) stops lerobot-train with it, recording what it saved.
+    signal.signal(signal.SIGTERM, _interrupt)
+    signal.signal(signal.SIGINT, _interrupt)
     return run(args.run, args.budget_s, lerobot_args, (args.venv or venv_path()) / "bin")
 
 

@@ -234,13 +234,15 @@ def test_the_server_speaks_the_benchmarks_protocol(served):
 def _fake_trainer(bin_dir: Path, seconds_per_checkpoint: float) -> None:
     """A stand-in for lerobot-train that writes checkpoints the way it does (the runner's bookkeeping is
     under test, not LeRobot): step folders under checkpoints/ with training_state/training_step.json, then
-    ``last`` as a relative symlink; interrupted, it finishes the checkpoint it is saving (as a save in
-    progress does) and exits."""
+    ``last`` as a relative symlink; stopped, it finishes the checkpoint it is saving (as a save in progress
+    can) and exits."""
     bin_dir.mkdir(parents=True)
     script = bin_dir / "lerobot-train"
     script.write_text(f"""#!{sys.executable}
-import json, sys, time
+import json, signal, sys, time
 from pathlib import Path
+signal.signal(signal.SIGINT, signal.SIG_IGN)      # as in a job a non-interactive shell started in the background
+signal.signal(signal.SIGTERM, signal.default_int_handler)   # raise KeyboardInterrupt below
 args = dict(a.lstrip('-').split('=', 1) for a in sys.argv[1:])
 if 'config_path' in args:
     ckpts = Path(args['config_path']).parents[2]
