@@ -67,7 +67,12 @@ for x in s['sessions']: print('session', x['started'], 'from', x['from_wall_s'],
       $(replan_args) --record-actions --out "$RUN/test-$(basename "$ckpt")" ;;
   submit)
     ckpt="$(checkpoint_in_budget)"
-    slim-envs leaderboard submit "$RUN/test-$(basename "$ckpt")/results.json" --name "$NAME"
+    notes="$(python3 -c "import json, sys; r = json.load(open(sys.argv[1]))['checkpoints'][sys.argv[2]]
+print(f'LeRobot 0.4.4 lerobot-train --policy.type=act (its defaults: chunk_size 100, n_action_steps 100, ResNet-18 from '
+      f'scratch, dim_model 512, lr 1e-5), our image stats, {sys.argv[3]} px, batch {sys.argv[4]}: {r[\"step\"]} steps, '
+      f'{r[\"step\"] * int(sys.argv[4])} samples, {r[\"wall_s\"] / 60:.0f} min on one CPU thread; replan {sys.argv[5] or \"whole chunk\"}')" \
+      "$RUN/budget.json" "$(basename "$ckpt")" "$SIZE" "$BATCH" "$REPLAN")"
+    slim-envs leaderboard submit "$RUN/test-$(basename "$ckpt")/results.json" --name "$NAME" --notes "$notes"
     slim-envs leaderboard compare "$NAME" slim-cpu-kp-swa
     slim-envs leaderboard ood "$NAME" ;;
   *) sed -n '2,16p' "$0"; exit 2 ;;
