@@ -2,7 +2,7 @@
 
 Order (what every exporter follows): task files in name order (``demo_files``), demos in numeric order
 (demo_0, demo_1, ..., demo_10). Frames come out upright (row 0 the top), RGB uint8, resized with
-``cv2.INTER_AREA`` when an ``image_size`` other than the stored one is asked for.
+area averaging (``slim_envs.resizing``) when an ``image_size`` other than the stored one is asked for.
 """
 from __future__ import annotations
 
@@ -11,7 +11,6 @@ import json
 from pathlib import Path
 from typing import Iterator
 
-import cv2
 import h5py
 import numpy as np
 
@@ -19,6 +18,7 @@ from slim_envs.demos import layout
 from slim_envs.demos.check import demo_files, open_demo_file
 from slim_envs.demos.frames import FrameReader
 from slim_envs.progress import progress_bar as shared_progress_bar
+from slim_envs.resizing import resize
 
 
 def _text(value) -> str:
@@ -78,16 +78,6 @@ def scan(directory: str | Path) -> list[SourceFile]:
             out.append(SourceFile(path, json.loads(f["data"].attrs["env_args"]), demos))
     if not any(s.demos for s in out):
         raise ValueError(f"no demos in {directory}")
-    return out
-
-
-def resize(frames: np.ndarray, size: int) -> np.ndarray:
-    """(T, S, S, 3) uint8 -> (T, size, size, 3); the same array when it already has that size."""
-    if frames.shape[1:3] == (size, size):
-        return frames
-    out = np.empty((len(frames), size, size, 3), np.uint8)
-    for t, frame in enumerate(frames):
-        out[t] = cv2.resize(frame, (size, size), interpolation=cv2.INTER_AREA)
     return out
 
 
