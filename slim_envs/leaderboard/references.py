@@ -2,7 +2,9 @@
 
 A fresh clone has no database (it is git-ignored), so the default board seeds itself with these entries
 the first time it is opened with no entry of the current protocol version (empty, or made by an older
-slim-envs); they go through the same validation as any submission.
+slim-envs); they go through the same validation as any submission. An installed package carries them
+(results, notes and action logs) inside itself; ``$SLIM_REFERENCES_DIR`` names another folder of them
+(``slim_envs.locations.references_dir``).
 
 The board ranks only replayed entries, and replaying every reference (minutes of simulation) on every
 fresh clone would make the first `leaderboard show` slow. So each reference folder carries the outcome of
@@ -21,20 +23,25 @@ from pathlib import Path
 import sqlalchemy as sa
 
 from slim_envs import protocol
+from slim_envs.locations import references_dir
 from slim_envs.leaderboard.schema import submissions
 from slim_envs.leaderboard import action_logs as logs_io
 from slim_envs.leaderboard.storage import DuplicateSubmission, entry_ids_by_content, insert_submission, \
     record_verification
 from slim_envs.leaderboard.validate import load_results, validate_results
 
-SUBMISSIONS_DIR = Path(__file__).resolve().parents[2] / "leaderboard" / "submissions"
+#: the reference entries of this installation (None: it has none); kept for the tests that read them
+SUBMISSIONS_DIR = references_dir()
 VERIFICATION_NAME = "verification.json"
 
 
 def reference_dirs() -> list[Path]:
     """The reference folders, the ranked grid's first (by name), then the extended grid's (by name): an
     extended reference added later does not renumber the ranked ones."""
-    return sorted((p.parent for p in SUBMISSIONS_DIR.glob("*/results.json")),
+    root = references_dir()
+    if root is None:
+        return []
+    return sorted((p.parent for p in root.glob("*/results.json")),
                   key=lambda d: (_grid(d) != "v1", d.name))
 
 
@@ -101,7 +108,8 @@ def record_reference_verifications(engine: sa.Engine) -> int:
     no verification yet; returns how many were recorded. Cheap: it reads small JSON files, replays nothing."""
     by_content = None
     recorded = 0
-    for path in sorted(SUBMISSIONS_DIR.glob(f"*/{VERIFICATION_NAME}")):   # no results file read: cheap
+    folder = references_dir()
+    for path in sorted(folder.glob(f"*/{VERIFICATION_NAME}")) if folder is not None else []:   # cheap: no results read
         try:
             outcome = json.loads(path.read_text())
             content = outcome["content_sha256"]

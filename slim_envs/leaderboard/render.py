@@ -11,6 +11,7 @@ import os
 from pathlib import Path
 
 from slim_envs import protocol
+from slim_envs.locations import data_home, runs_home
 from slim_envs.leaderboard.board import Board
 from slim_envs.leaderboard.chart import write_chart
 from slim_envs.leaderboard.names import MAX_NOTES_CHARS, cell_text
@@ -18,12 +19,11 @@ from slim_envs.leaderboard.tables import LEGEND, columns, format_markdown, secti
 
 HTML_NAME, MD_NAME, PNG_NAME = "index.html", "leaderboard.md", "leaderboard.png"
 GENERATOR = "slim-envs leaderboard render"   # marks a folder's index.html as a board this command wrote
-_REPO = Path(__file__).resolve().parents[2]
 # Where `render` writes unless told: git ignores runs/, so rendering (as `make run` does) leaves the
 # working tree clean. The committed board in leaderboard/ is regenerated only on purpose
-# (`render --out leaderboard`, or `make board`).
-DEFAULT_DIR = _REPO / "runs" / "leaderboard"
-COMMITTED_DIR = _REPO / "leaderboard"
+# (`render --out leaderboard`, or `make board`). An installed package renders into ./runs/leaderboard.
+DEFAULT_DIR = runs_home() / "leaderboard"
+COMMITTED_DIR = data_home()
 
 _CSS = """
 body { font-family: system-ui, sans-serif; margin: 2em; color: #222; }

@@ -15,17 +15,15 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
-from slim_envs.demos.export import lerobot, robomimic
 from slim_envs.demos.export.source import scan
 from slim_envs.evaluation.run_lock import hold_lock
-
-FORMATS = ("lerobot", "robomimic")
+from slim_envs.registry import EXPORT_FORMATS as FORMATS
+from slim_envs.registry import EXPORTERS
 
 
 def export(directory: str | Path, fmt: str, out: str | Path, *, image_size: int | None = None,
            force: bool = False, show_progress: bool = False):
-    if fmt not in FORMATS:
-        raise ValueError(f"unknown export format {fmt!r}; choose one of {', '.join(FORMATS)}")
+    exporter = EXPORTERS.get(fmt)   # a ValueError listing the formats for an unknown one; imports only its file
     if image_size is not None and image_size < 8:
         raise ValueError(f"--image-size must be at least 8 pixels, got {image_size}")
     out = Path(out)
@@ -34,10 +32,10 @@ def export(directory: str | Path, fmt: str, out: str | Path, *, image_size: int 
     out.parent.mkdir(parents=True, exist_ok=True)
     busy = lambda pid: f"{out} is being written by another `demos export` (pid {pid}); wait for it or use another --out"
     with hold_lock(out.with_name(out.name + ".lock"), busy):
-        return _export_locked(directory, fmt, out, image_size, force, show_progress)
+        return _export_locked(directory, exporter, out, image_size, force, show_progress)
 
 
-def _export_locked(directory, fmt: str, out: Path, image_size, force: bool, show_progress: bool):
+def _export_locked(directory, exporter, out: Path, image_size, force: bool, show_progress: bool):
     if out.exists() and not force:
         raise FileExistsError(f"{out} exists; remove it, choose another --out, or pass --force to replace it")
     files = scan(directory)
@@ -45,7 +43,7 @@ def _export_locked(directory, fmt: str, out: Path, image_size, force: bool, show
     shutil.rmtree(partial, ignore_errors=True)
     partial.mkdir(parents=True)
     try:
-        result = (lerobot if fmt == "lerobot" else robomimic).export(files, partial, image_size, show_progress)
+        result = exporter(files, partial, image_size, show_progress)
     except BaseException:
         shutil.rmtree(partial, ignore_errors=True)
         raise
