@@ -1,4 +1,14 @@
-"""Protocol version 2: tasks, conditions, and the documented seed derivation.
+"""Protocol version 3: tasks, conditions, and the documented seed derivation.
+
+Version 3 changed the detectors, not the episodes: the milestones mean what the instruction says, in the
+objects' own frames. "In the bowl" needs an upright bowl and the carrot inside it in the bowl's frame;
+"wiped" needs the felt facing the board, pressing on it (four times the eraser's weight) and the cell inside
+the felt's block; "stacked" accepts every statically stable, correctly ordered block stack (the centre of
+mass over the support polygon) and the first milestone asks for blue on the table; "released" means no
+part of the robot (arm links too) touches the object; "out of the slot" is measured along the toaster's
+own axis. The physics and the seeds are version 2's, so version 2 entries are re-scored from their action
+logs (``slim-envs leaderboard rescore``) rather than re-run; their stored scores are not comparable with
+version 3's and the leaderboard refuses (or, already stored, marks) them.
 
 Version 2 (simulation core v2) changed the episodes, not the trials: the arm and finger commands are set
 once per control step and tracked inside MuJoCo, the numerics no longer depend on the CPU, the proprio
@@ -36,7 +46,7 @@ import dataclasses
 import hashlib
 import numbers
 
-PROTOCOL_VERSION = 2
+PROTOCOL_VERSION = 3
 SEED_SCHEME = "slim-bench/v1"   # the seed hash's prefix; kept from protocol 1 so layouts stay the same
 TASKS = ("carrot_in_bowl", "plate_stack", "toast_to_plate", "block_stack", "wipe_board")
 CONDITIONS = ("nominal", "background", "lighting", "distractor")   # the ranked grid (protocol v1's four)

@@ -10,7 +10,7 @@ import pytest
 from slim_envs.env import make
 from slim_envs.experts.block_stack import GRASP_DZ, PINCH_OFFSET, PRECLOSE
 from slim_envs.spec import MAX_DELTA_POS
-from slim_envs.tasks.block_stack import BLOCK_SIZE, CENTER_TOLERANCE, COLORS, MIN_SEPARATION, REGION_HIGH, REGION_LOW
+from slim_envs.tasks.block_stack import BLOCK_SIZE, COLORS, MIN_SEPARATION, REGION_HIGH, REGION_LOW
 from slim_envs.tasks.layout import place_on_table
 
 OPEN, CLOSED = -1.0, 1.0
@@ -119,13 +119,11 @@ def test_red_leaning_on_blue_is_not_stacked(env):
 
 
 def test_red_hanging_over_blues_edge_is_not_stacked(env):
-    """Resting on blue (its centre of mass is still over blue's top) but off-centre beyond the tolerance."""
+    """Red put on blue with its centre of mass past blue's edge tips off: never stacked."""
     blue = pos_of(env, "blue")
-    offset = CENTER_TOLERANCE + 0.004
-    put(env, "red", blue[:2] + np.array([offset, 0.0]), level=1)
-    flags = hold(env, 15)
-    red = pos_of(env, "red")
-    assert red[2] > blue[2] + BLOCK_SIZE - 0.003, "red fell off blue"
+    put(env, "red", blue[:2] + np.array([BLOCK_SIZE / 2 + 0.004, 0.0]), level=1)
+    flags = hold(env, 30)
+    assert pos_of(env, "red")[2] < blue[2] + BLOCK_SIZE - 0.003, "red stayed on blue past its tipping edge"
     assert not flags["red_on_blue"] and env.task.score == 0.0
 
 

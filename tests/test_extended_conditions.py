@@ -228,7 +228,7 @@ def test_the_gym_env_tells_the_paraphrase():
 def test_make_gym_takes_both_grids_and_compositions():
     import slim_envs
     env = slim_envs.make_gym("carrot_in_bowl", "language+noise", cameras=["workspace"], image_size=32)
-    assert env.spec.id == "SlimBench/carrot_in_bowl-language.noise-v2"
+    assert env.spec.id == "SlimBench/carrot_in_bowl-language.noise-v3"
     obs, info = env.reset(seed=1)
     assert obs["instruction"] in PARAPHRASES["carrot_in_bowl"]
     assert not np.array_equal(obs["proprio"], info["privileged"]["proprio"])   # noise for the policy only

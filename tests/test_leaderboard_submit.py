@@ -126,7 +126,7 @@ TAMPERED = {
                              "milestone 'flew_away' is not one of the task's"),
     "a milestone after the episode's end": (lambda r: _first(r)["milestones"].update(carrot_grasped=10_000),
                                             "milestone 'carrot_grasped' was reached at step 10000, outside"),
-    "an older protocol version": (_set(("protocol", "version"), 1), "protocol version is 1; this leaderboard takes version 2 only"),
+    "an older protocol version": (_set(("protocol", "version"), 1), "protocol version is 1; this leaderboard takes version 3 only"),
     "no privileged flag": (lambda r: r["policy"].pop("uses_privileged"), "policy.uses_privileged is missing"),
     "no asset hash": (lambda r: r["protocol"].pop("assets_sha256"), "protocol.assets_sha256 (the assets' hash) is missing"),
     "an episode outside the grid": (lambda r: _first(r).update(trial=7), "carrot_in_bowl/nominal/7 is outside"),

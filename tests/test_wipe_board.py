@@ -14,6 +14,7 @@ from tests.helpers.sim import settle
 
 HOLD = np.array([0, 0, 0, 0, 0, 0, -1], np.float32)    # arm holds its home pose, hand open
 SLIDE_SPEED = 0.2      # m/s given to the eraser at each control step; felt friction stops it within ~0.05 m
+PRESS_N = 3.0          # N pushing the eraser down (a hand would): above the 4x-weight (1.96 N) wipe threshold
 
 
 @pytest.fixture()
@@ -56,24 +57,36 @@ def eraser_dof(env) -> int:
     return env.task.object_addresses("eraser")[1]
 
 
-def slide(env, start, end, max_steps: int = 120) -> None:
-    """Set the eraser down on the board at ``start`` and slide it on its felt to ``end`` (board frame): at
-    every control step it is given SLIDE_SPEED toward ``end`` and friction does the rest."""
+def pressing(env, newtons: float) -> None:
+    """Push the eraser down with ``newtons`` (an external force on its body, as a hand pressing it) until
+    the next call (0 stops)."""
+    body = env.task.scene.body_id(env.physics, env.task.eraser)
+    env.physics.data.ptr.xfrc_applied[body] = (0.0, 0.0, -newtons, 0.0, 0.0, 0.0)
+
+
+def slide(env, start, end, max_steps: int = 120, press: float = PRESS_N) -> None:
+    """Set the eraser down on the board at ``start`` and slide it on its felt to ``end`` (board frame),
+    pressed down with ``press`` newtons: at every control step it is given SLIDE_SPEED toward ``end`` and
+    friction does the rest."""
     put_eraser(env, start, 0.0005)
     _, rot, _ = board_frame(env)
     end = np.asarray(end, float)
     qvel = env.physics.data.ptr.qvel
     dof = eraser_dof(env)
-    for _ in range(max_steps):
-        origin, _, _ = board_frame(env)
-        here = (env.task.object_pose(env.physics, "eraser")[0] - origin) @ rot[:, :2]
-        gap = end - here
-        if np.linalg.norm(gap) < 0.005:
-            break
-        qvel[dof:dof + 3] = np.append(rot[:2, :2] @ (gap / np.linalg.norm(gap)) * SLIDE_SPEED, 0.0)
-        qvel[dof + 3:dof + 6] = 0.0
-        if env.step(HOLD).last():
-            break
+    pressing(env, press)
+    try:
+        for _ in range(max_steps):
+            origin, _, _ = board_frame(env)
+            here = (env.task.object_pose(env.physics, "eraser")[0] - origin) @ rot[:, :2]
+            gap = end - here
+            if np.linalg.norm(gap) < 0.005:
+                break
+            qvel[dof:dof + 3] = np.append(rot[:2, :2] @ (gap / np.linalg.norm(gap)) * SLIDE_SPEED, 0.0)
+            qvel[dof + 3:dof + 6] = 0.0
+            if env.step(HOLD).last():
+                break
+    finally:
+        pressing(env, 0.0)
 
 
 def test_fresh_board_has_marks_and_scores_nothing(env):
@@ -101,11 +114,18 @@ def test_hovering_eraser_does_not_erase_and_a_pressed_one_does(env):
     assert not env.task.felt_on_board(env.physics)
     assert env.task.erased_fraction == 0.0
     assert marks_local(env)[1][np.flatnonzero(present)[0]], "the hovering eraser erased the mark under it"
-    # Now let it rest on the board.
+    # Now let it rest on the board under its own weight: touching is not wiping.
     put_eraser(env, target, 0.0005)
     settle(env, 5)
     assert env.task.felt_on_board(env.physics)
-    assert not marks_local(env)[1][np.flatnonzero(present)[0]], "the felt rests on the mark but did not erase it"
+    assert marks_local(env)[1][np.flatnonzero(present)[0]], "the felt erased under its own weight alone"
+    # Pressed down (as a hand would), it erases the mark under it.
+    pressing(env, PRESS_N)
+    try:
+        settle(env, 5)
+    finally:
+        pressing(env, 0.0)
+    assert not marks_local(env)[1][np.flatnonzero(present)[0]], "the pressed felt did not erase the mark under it"
 
 
 def test_sliding_in_contact_erases_the_swept_band_only(env):

@@ -17,6 +17,7 @@ import traceback
 
 import numpy as np
 
+from slim_envs.evaluation.trace import EpisodeTrace
 from slim_envs.policies.base import PolicyFailure, adapt, validate_chunk
 
 
@@ -98,6 +99,7 @@ def run_episode(env, policy, key: EpisodeKey, *, replan: int | None = None, poli
     start = time.perf_counter()
     t0 = time.perf_counter()
     ts = env.reset()
+    trace = EpisodeTrace(env)      # how it went, from privileged facts (secondary metrics; never scored)
     sim_time += time.perf_counter() - t0
     if frame_callback is not None:
         frame_callback(ts.observation)
@@ -114,6 +116,7 @@ def run_episode(env, policy, key: EpisodeKey, *, replan: int | None = None, poli
             t0 = time.perf_counter()
             for action in chunk[:n]:
                 ts = env.step(action)
+                trace.observe(action)
                 if record_actions:
                     actions.append(np.asarray(action, np.float32))
                 if frame_callback is not None:
@@ -140,6 +143,7 @@ def run_episode(env, policy, key: EpisodeKey, *, replan: int | None = None, poli
         "final_state_digest": summary["final_state_digest"],
         "final_qpos": summary["final_qpos"],
         "actions_path": None,
+        **trace.summary(error),
     }
     if record_actions:
         record["_actions"] = np.stack(actions) if actions else np.zeros((0, 7), np.float32)

@@ -1,4 +1,4 @@
-"""``slim-envs leaderboard {submit,show,compare,ood,verify,render}``.
+"""``slim-envs leaderboard {submit,show,compare,ood,verify,rescore,render}``.
 
 Imports of the database and plotting stack happen inside the commands, so building the ``slim-envs``
 parser stays cheap and works even where the leaderboard's dependencies are missing.
@@ -150,6 +150,51 @@ def cmd_verify(args) -> int:
 
 
 @_database_errors
+def cmd_rescore(args) -> int:
+    from pathlib import Path
+    from slim_envs.leaderboard import rescore   # local: sqlalchemy and MuJoCo only for board commands
+    from slim_envs.leaderboard.names import check_name   # local: sqlalchemy only for board commands
+    from slim_envs.protocol import PROTOCOL_VERSION
+    if args.name is not None:
+        check_name(args.name)
+    as_path = Path(args.entry)
+    from_folder = as_path.is_dir() or as_path.name == "results.json"
+    if args.in_place and not from_folder:
+        raise ValueError("--in-place re-scores a results folder where it is; ENTRY must be that folder")
+    if args.in_place and args.out:
+        raise ValueError("give either --in-place or --out, not both")
+    if from_folder:
+        source = rescore.source_from_folder(as_path)
+    else:
+        with _database(args) as engine:
+            source = rescore.source_from_entry(engine, args.entry)
+    name = check_name(args.name or f"{source.name}-v{PROTOCOL_VERSION}")
+    out = Path(args.out) if args.out else Path("runs") / "rescore" / name
+    if not args.in_place and (out / "results.json").exists():
+        raise FileExistsError(f"{out / 'results.json'} exists already; give another --out or delete it")
+    result = rescore.rescore(source, show_progress=not args.quiet)
+    path = rescore.write_in_place(result, source.folder) if args.in_place else rescore.write(result, out)
+    print(f"{source.name}: {result.summary()}; wrote {path} and {path.parent / rescore.RESCORE_NOTE}")
+    if args.no_submit:
+        return 0
+    from slim_envs.leaderboard.storage import DuplicateSubmission, insert_submission   # local: sqlalchemy
+    from slim_envs.leaderboard.validate import load_results, validate_results   # local: sqlalchemy
+    results, results_dir = load_results(path)
+    sub = validate_results(results, results_dir)
+    notes = (f"{source.name} re-scored under protocol v{PROTOCOL_VERSION} from its action logs: "
+             f"{sum(result.changes().values())} of {len(results['per_episode'])} episodes changed score "
+             f"(every episode's old and new score: {rescore.RESCORE_NOTE})")
+    with _database(args) as engine:
+        try:
+            entry_id = insert_submission(engine, sub, name=name, notes=notes)
+        except DuplicateSubmission as exc:
+            print(f"not stored: {exc}")
+            return 0
+    print(f"stored entry {entry_id} {name!r} beside the old one")
+    return 0
+
+
+@_database_errors
 def cmd_render(args) -> int:
     from slim_envs.leaderboard.board import build_board   # local: sqlalchemy only for board commands
     from slim_envs.leaderboard.render import DEFAULT_DIR   # local: sqlalchemy only for board commands
@@ -164,7 +209,7 @@ def cmd_render(args) -> int:
 
 
 def add_leaderboard_parser(subparsers) -> None:
-    lb = subparsers.add_parser("leaderboard", help="the local leaderboard: submit, show, compare, ood, verify, render")
+    lb = subparsers.add_parser("leaderboard", help="the local leaderboard: submit, show, compare, ood, verify, rescore, render")
     sub = lb.add_subparsers(dest="leaderboard_command", required=True, metavar="SUBCOMMAND")
 
     s = sub.add_parser("submit", help="validate a results.json against the protocol and store it")
@@ -218,6 +263,22 @@ def add_leaderboard_parser(subparsers) -> None:
                    help="replay leaderboard/submissions/*/ and write each folder's verification.json")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=cmd_verify)
+
+    s = sub.add_parser("rescore", help="replay an entry's action logs under the current detectors and store the "
+                                       "re-scored entry beside the old one",
+                       description="Re-scores an entry of an older protocol version (or this one) without "
+                                   "re-running the policy: every episode's action log is replayed under the "
+                                   "current detectors. Writes results.json, the logs and RESCORE.md (every "
+                                   "episode's old and new score) and stores the entry under NAME.")
+    s.add_argument("entry", help="entry id or unique name, or a results folder (e.g. leaderboard/submissions/X)")
+    s.add_argument("--name", default=None, help="name of the re-scored entry (default: the old name + '-v<protocol>')")
+    s.add_argument("--out", default=None, help="folder for the re-scored results (default: runs/rescore/NAME)")
+    s.add_argument("--in-place", action="store_true",
+                   help="re-score a results folder where it is: its results.json is kept as "
+                        "results.protocol-v<old>.json beside the new one")
+    s.add_argument("--no-submit", action="store_true", help="write the re-scored results only; store nothing")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
+    s.set_defaults(func=cmd_rescore)
 
     s = sub.add_parser("render", help="write the board as a static site: index.html (+ .md, .png), a page per "
                                       "entry (heat map, episodes, videos) and per pair of entries (paired comparison)")

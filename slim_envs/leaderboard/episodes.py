@@ -9,6 +9,7 @@ from __future__ import annotations
 import re
 
 from slim_envs import protocol
+from slim_envs.evaluation.trace import FAILURE_LABELS
 from slim_envs.leaderboard.grid import Grid
 from slim_envs.tasks import get_task_class
 
@@ -77,7 +78,10 @@ def check_score(rec: dict, where: str, horizon: int, scores: dict[str, float], p
         why = "an errored episode scores 0" if error else \
             f"the furthest milestone reached ({', '.join(milestones) or 'none'}) gives {furthest:g}"
         problems.append(f"{where}: score is {score:g} but {why}")
-    if not error and furthest < max(scores.values()) and steps != horizon:
+    # A re-scored episode whose log ends early (``leaderboard.rescore``) is scored on its logged steps: fewer
+    # steps can only lower a latched score, so accepting it favours no one.
+    cut = bool((rec.get("rescored") or {}).get("log_ends_early"))
+    if not error and furthest < max(scores.values()) and steps != horizon and not cut:
         problems.append(f"{where}: the episode stopped at step {steps} without completing the task or an error; "
                         f"it must run to the horizon ({horizon})")
 
@@ -113,6 +117,8 @@ def check_records(records, grid: Grid, problems: list[str]) -> list[dict]:
         check_seeds(rec, where, problems)
         if rec["task"] in horizons:
             check_score(rec, where, horizons[rec["task"]], milestone_scores[rec["task"]], problems)
+        if rec.get("failure") is not None and rec["failure"] not in FAILURE_LABELS:
+            problems.append(f"{where}: failure {rec['failure']!r} is not one of {', '.join(FAILURE_LABELS)}")
         for field in ("layout_digest", "final_state_digest"):
             if not isinstance(rec[field], str) or not HEX64.fullmatch(rec[field]):
                 problems.append(f"{where}: {field} is not a sha256 hex digest")

@@ -57,5 +57,10 @@ class Robot(abc.ABC):
         """Ids of every collision geom of the hand (for grasp and contact checks)."""
 
     @abc.abstractmethod
+    def robot_geom_ids(self, physics) -> np.ndarray:
+        """Ids of every collision geom of the robot, arm links and hand (an object any of them touches is
+        not released)."""
+
+    @abc.abstractmethod
     def finger_geom_groups(self, physics) -> list[np.ndarray]:
         """Collision geom ids per finger (for 'held between fingers' checks)."""

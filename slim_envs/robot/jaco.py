@@ -132,6 +132,8 @@ class JacoRobot(Robot):
         geom_body = model.geom_bodyid
         collides = (model.geom_contype != 0) | (model.geom_conaffinity != 0)
         self._hand_geoms = np.array([g for g in range(model.ngeom) if geom_body[g] in hand_bodies and collides[g]])
+        robot_bodies = hand_bodies | {int(physics.bind(b).element_id) for b in self._arm.mjcf_model.find_all("body")}
+        self._robot_geoms = np.array([g for g in range(model.ngeom) if geom_body[g] in robot_bodies and collides[g]])
         self._fingers = []
         for i in (1, 2, 3):
             bodies = {int(physics.bind(b).element_id) for b in self._hand.mjcf_model.find_all("body")
@@ -192,6 +194,9 @@ class JacoRobot(Robot):
 
     def hand_geom_ids(self, physics) -> np.ndarray:
         return self._hand_geoms
+
+    def robot_geom_ids(self, physics) -> np.ndarray:
+        return self._robot_geoms
 
     def finger_geom_groups(self, physics) -> list[np.ndarray]:
         return self._fingers

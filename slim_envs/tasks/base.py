@@ -12,6 +12,8 @@ Hooks a task implements (see ``carrot_in_bowl.py`` for the pattern):
 - ``task_privileged(self, physics) -> dict``: extra privileged facts for experts (optional).
 - ``check_substeps(self, physics)``: a check that must run inside the control step (optional; wipe_board
   erases marks every ``SUBSTEP_CHECK_EVERY`` physics substeps).
+- ``MANIPULATED`` and ``near_goal(self, physics)``: the objects to move and "close to done", the facts of
+  the episode trace's failure label (``slim_envs.evaluation.trace``; never scored).
 
 The base class latches milestones (a milestone counts once it was verified at any step), derives the
 score (furthest milestone), terminates on full completion, and provides the privileged observation
@@ -61,6 +63,8 @@ class TableTask(composer.Task):
     SUBSTEP_CHECK_EVERY: int | None = None
     #: task objects whose colour the instruction names (an appearance change keeps their hue)
     COLOUR_NAMED: tuple[str, ...] = ()
+    #: the free task objects the robot is there to move (the episode trace's reach and grasp facts)
+    MANIPULATED: tuple[str, ...] = ()
 
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)
@@ -103,6 +107,10 @@ class TableTask(composer.Task):
 
     def check_substeps(self, physics) -> None:
         """Called every ``SUBSTEP_CHECK_EVERY`` substeps inside a control step, positions up to date."""
+
+    def near_goal(self, physics) -> bool:
+        """The task's work is close to done (an object over its goal): a failure label's fact, never scored."""
+        raise NotImplementedError
 
     @property
     def root_entity(self):
@@ -267,6 +275,11 @@ class TableTask(composer.Task):
 
     def touches_hand(self, physics, entity) -> bool:
         return self.contacts_between(physics, self.body_geoms(physics, entity), self.robot.hand_geom_ids(physics)) > 0
+
+    def touches_robot(self, physics, entity) -> bool:
+        """Any part of the robot touches the object, arm links included: a milestone that says "released"
+        asks for this to be False (an object pinned by the forearm is not released)."""
+        return self.contacts_between(physics, self.body_geoms(physics, entity), self.robot.robot_geom_ids(physics)) > 0
 
     def table_geoms(self, physics) -> np.ndarray:
         return self._table_geoms

@@ -10,15 +10,21 @@ Randomizations (from the trial's layout seed):
 Success (milestones, latched over the episode):
     - 0.5 ``carrot_grasped``: the carrot is pinched by at least two fingers, off the table
       (no table contact) and raised at least 3 cm above its resting height;
-    - 1.0 ``carrot_in_bowl``: the carrot's centre is inside the bowl's inner radius and below its rim,
-      it touches the bowl, not the hand (released) and is at rest (speed < 5 cm/s), for 5 consecutive
-      control steps (0.25 s).
+    - 1.0 ``carrot_in_bowl``: the bowl stands upright (its axis within MAX_BOWL_TILT of vertical: it
+      can hold something), the carrot's centre is inside the bowl in the bowl's own frame (within the
+      inner radius of its axis, above its floor and below its rim), the carrot touches the bowl, not the
+      table, and no part of the robot (released: arm links count too), and is at rest (speed < 5 cm/s),
+      for 5 consecutive control steps (0.25 s). A carrot on the base of an upturned bowl is not in it.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from slim_envs.numerics import norm
+import math
+
+import mujoco
+
+from slim_envs.numerics import inverse_transform_points, norm
 from slim_envs.props import make_prop, prop_spec
 from slim_envs.tasks.base import Milestone, TableTask, TaskInfo
 from slim_envs.tasks.layout import place_on_table, sample_separated
@@ -36,6 +42,13 @@ CARROT_FRICTION = (1.5, 0.03, 0.0001)   # sliding, torsional (m), rolling
 CARROT_SOLREF = (0.01, 1.5)
 CARROT_SOLIMP = (0.99, 0.999, 0.001, 0.5, 2.0)
 CARROT_SOLMIX = 10.0
+_BOWL = prop_spec("bowl").dims
+# The bowl holds what lies on its floor while the rim's lowest point stays above the floor's centre: tilted
+# by t, the rim at the inner radius drops (height - floor_z) cos t - inner_radius sin t relative to the
+# floor centre, which reaches 0 at tan t = (height - floor_z) / inner_radius (34 degrees). Beyond it the
+# bowl pours out what it held; a bowl lying on its side rests at atan(height / (outer - flat radius)) = 56
+# degrees and an upturned one at 180, so both fail.
+MAX_BOWL_TILT = math.atan2(_BOWL["height"] - _BOWL["floor_z"], _BOWL["inner_radius"])
 
 
 @register_task("carrot_in_bowl")
@@ -47,6 +60,7 @@ class CarrotInBowl(TableTask):
         horizon=300,
         milestones=(Milestone("carrot_grasped", 0.5), Milestone("carrot_in_bowl", 1.0, hold_steps=REST_STEPS)),
     )
+    MANIPULATED = ("carrot",)
 
     def build_scene(self) -> None:
         self.carrot_spec = prop_spec("carrot")
@@ -72,13 +86,33 @@ class CarrotInBowl(TableTask):
         rest_z = self.carrot_spec.dims["radius"]
         grasped = (self.held_by_hand(physics, self.carrot) and not on_table
                    and carrot_pos[2] > rest_z + LIFT_HEIGHT)
-        dims = self.bowl_spec.dims
-        inside = (norm(carrot_pos[:2] - bowl_pos[:2]) < dims["inner_radius"]
-                  and carrot_pos[2] < bowl_pos[2] + dims["height"])
-        in_bowl = (inside and not on_table and not self.touches_hand(physics, self.carrot)
+        in_bowl = (self.bowl_upright(physics) and self.inside_bowl(physics, carrot_pos) and not on_table
+                   and not self.touches_robot(physics, self.carrot)
                    and self.contacts_between(physics, carrot_geoms, self.body_geoms(physics, self.bowl)) > 0
                    and norm(self.object_velocity(physics, "carrot")[:3]) < REST_SPEED)
         return {"carrot_grasped": bool(grasped), "carrot_in_bowl": bool(in_bowl)}
+
+    def bowl_upright(self, physics) -> bool:
+        """The bowl's axis is within MAX_BOWL_TILT of world up."""
+        _, quat = self.object_pose(physics, "bowl")
+        rot = np.empty(9)
+        mujoco.mju_quat2Mat(rot, quat)
+        return bool(rot[8] > math.cos(MAX_BOWL_TILT))     # rot[8]: the bowl's z axis's world-z component
+
+    def inside_bowl(self, physics, point) -> bool:
+        """``point`` lies in the bowl's cavity, in the bowl's own frame: within the inner radius of its axis,
+        above its floor and below its rim."""
+        bowl_pos, quat = self.object_pose(physics, "bowl")
+        rot = np.empty(9)
+        mujoco.mju_quat2Mat(rot, quat)
+        local = inverse_transform_points(np.asarray(point, float)[None] - bowl_pos, rot)[0]
+        dims = self.bowl_spec.dims
+        return bool(norm(local[:2]) < dims["inner_radius"] and dims["floor_z"] < local[2] < dims["height"])
+
+    def near_goal(self, physics) -> bool:
+        """The carrot's centre is over the bowl (within its outer radius of the bowl's origin, horizontally)."""
+        carrot, bowl = self.object_pose(physics, "carrot")[0], self.object_pose(physics, "bowl")[0]
+        return bool(norm(carrot[:2] - bowl[:2]) < self.bowl_spec.dims["outer_radius"])
 
     def task_privileged(self, physics) -> dict[str, np.ndarray]:
         return {"bowl_inner_radius": np.array([self.bowl_spec.dims["inner_radius"]]),

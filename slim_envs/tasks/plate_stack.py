@@ -16,7 +16,7 @@ Success (milestones, latched over the episode):
     ``nest_offset`` (the floor height) above the lower plate's origin within ``HEIGHT_TOLERANCE``, both
     plates upright within ``TILT_TOLERANCE``, and touching. A plate leaning on another's rim is tilted
     and too high, so it is not nested. A stack is the bottom plate upright on the table with plates
-    nested on it; it counts once no plate of it touches the hand (released) and all of them are at rest
+    nested on it; it counts once no plate of it touches the robot (released: hand or arm) and all of them are at rest
     (speed < ``REST_SPEED``) for ``REST_STEPS`` consecutive control steps.
     - 0.5 ``two_stacked``: a stack of (at least) two plates;
     - 1.0 ``three_stacked``: one stack of all three plates.
@@ -76,6 +76,7 @@ class PlateStack(TableTask):
         milestones=(Milestone("two_stacked", 0.5, hold_steps=REST_STEPS),
                     Milestone("three_stacked", 1.0, hold_steps=REST_STEPS)),
     )
+    MANIPULATED = PLATES
 
     def build_scene(self) -> None:
         self.plate_spec = prop_spec("plate")
@@ -118,8 +119,8 @@ class PlateStack(TableTask):
                                               self.table_geoms(physics)) > 0)
 
     def settled(self, physics, name: str) -> bool:
-        """Released and at rest."""
-        return bool(not self.touches_hand(physics, self.plates[name])
+        """Released (no part of the robot touches it, arm links included) and at rest."""
+        return bool(not self.touches_robot(physics, self.plates[name])
                     and norm(self.object_velocity(physics, name)[:3]) < REST_SPEED)
 
     def tallest_stack(self, physics) -> int:
@@ -142,6 +143,12 @@ class PlateStack(TableTask):
     def evaluate(self, physics) -> dict[str, bool]:
         tallest = self.tallest_stack(physics)
         return {"two_stacked": tallest >= 2, "three_stacked": tallest >= len(PLATES)}
+
+    def near_goal(self, physics) -> bool:
+        """A plate is over another: within one plate radius of its centre horizontally and higher."""
+        poses = [self.object_pose(physics, n)[0] for n in PLATES]
+        return any(norm(a[:2] - b[:2]) < self.plate_spec.dims["radius"] and a[2] > b[2]
+                   for a, b in itertools.permutations(poses, 2))
 
     def task_privileged(self, physics) -> dict[str, np.ndarray]:
         dims = self.plate_spec.dims

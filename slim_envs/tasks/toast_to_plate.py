@@ -19,7 +19,8 @@ Randomizations (from the trial's layout seed):
 
 Success (milestones, latched over the episode):
     - 0.5 ``toast_grasped``: the toast is pinched by at least two fingers, touches neither the table nor
-      the toaster, and its lowest point is above the toaster's top (out of the slot);
+      the toaster, and its lowest point is above the toaster's top face in the toaster's own frame (out of
+      the slot, along the slot's axis however the toaster is tilted);
     - 1.0 ``toast_on_plate``: the toast touches the plate and nothing else (not the hand: released; not
       the table, the toaster or a distractor: supported by the plate alone, lying or leaning on it), and
       is at rest (speed < 5 cm/s, spin < 0.5 rad/s), for 5 consecutive control steps (0.25 s).
@@ -31,7 +32,7 @@ import math
 import mujoco
 import numpy as np
 
-from slim_envs.numerics import norm, transform_points
+from slim_envs.numerics import inverse_transform_points, norm, transform_points
 from slim_envs.props import make_prop, prop_spec
 from slim_envs.tasks.base import Milestone, TableTask, TaskInfo
 from slim_envs.tasks.layout import PlacementError, place_on_table, sample_separated
@@ -71,6 +72,7 @@ class ToastToPlate(TableTask):
         horizon=300,
         milestones=(Milestone("toast_grasped", 0.5), Milestone("toast_on_plate", 1.0, hold_steps=REST_STEPS)),
     )
+    MANIPULATED = ("toast",)
 
     def build_scene(self) -> None:
         self.toaster_spec = prop_spec("toaster")
@@ -81,6 +83,7 @@ class ToastToPlate(TableTask):
                                                               solimp=TOAST_SOLIMP, solmix=TOAST_SOLMIX))
         self.plate = self.scene.add_object("plate", make_prop("plate"))
         self._toast_points_cache = None
+        self._toaster_points_cache = None
 
     # ------------------------------------------------------------------ layout
     def initialize_layout(self, physics, rng: np.random.Generator) -> None:
@@ -118,8 +121,29 @@ class ToastToPlate(TableTask):
         return self._toast_points_cache
 
     def toaster_top_z(self, physics) -> float:
-        pos, _ = self.object_pose(physics, "toaster")
-        return float(pos[2] + self.toaster_spec.dims["height"])
+        """World height of the toaster's highest collision point (its top face when it stands upright; a
+        tilted toaster's raised corner otherwise)."""
+        pos, quat = self.object_pose(physics, "toaster")
+        rot = np.empty(9)
+        mujoco.mju_quat2Mat(rot, quat)
+        return float(transform_points(self._toaster_points(physics), rot)[:, 2].max() + pos[2])
+
+    def _toaster_points(self, physics) -> np.ndarray:
+        if self._toaster_points_cache is None:
+            self._toaster_points_cache = self.collision_points(physics, self.toaster)
+        return self._toaster_points_cache
+
+    def out_of_slot(self, physics) -> bool:
+        """Every toast collision point lies above the toaster's top face, measured along the toaster's own
+        up axis (for an upright toaster: the toast's lowest point above its top)."""
+        toaster_pos, toaster_quat = self.object_pose(physics, "toaster")
+        toast_pos, toast_quat = self.object_pose(physics, "toast")
+        toaster_rot, toast_rot = np.empty(9), np.empty(9)
+        mujoco.mju_quat2Mat(toaster_rot, toaster_quat)
+        mujoco.mju_quat2Mat(toast_rot, toast_quat)
+        world = transform_points(self._toast_points(physics), toast_rot) + toast_pos
+        local = inverse_transform_points(world - toaster_pos, toaster_rot)
+        return bool(local[:, 2].min() > self.toaster_spec.dims["height"])
 
     def evaluate(self, physics) -> dict[str, bool]:
         toast = self.body_geoms(physics, self.toast)
@@ -128,7 +152,7 @@ class ToastToPlate(TableTask):
         plate = self.body_geoms(physics, self.plate)
         on_table = self.contacts_between(physics, toast, table) > 0
         in_toaster = self.contacts_between(physics, toast, toaster) > 0
-        out_of_slot = self.toast_lowest_z(physics) > self.toaster_top_z(physics)
+        out_of_slot = self.out_of_slot(physics)
         grasped = self.held_by_hand(physics, self.toast) and not on_table and not in_toaster and out_of_slot
         vel = self.object_velocity(physics, "toast")
         at_rest = norm(vel[:3]) < REST_SPEED and norm(vel[3:]) < REST_SPIN
@@ -145,6 +169,13 @@ class ToastToPlate(TableTask):
         if n == 0:
             return 0
         return int(np.count_nonzero(np.isin(data.contact.geom1[:n], geoms) | np.isin(data.contact.geom2[:n], geoms)))
+
+    def near_goal(self, physics) -> bool:
+        """The toast's centre is over the plate: within the plate's radius plus half the slice's width of
+        the plate's centre, horizontally, and out of the slot."""
+        toast, plate = self.object_pose(physics, "toast")[0], self.object_pose(physics, "plate")[0]
+        reach = self.plate_spec.dims["radius"] + self.toast_spec.dims["width"] / 2
+        return bool(norm(toast[:2] - plate[:2]) < reach and self.out_of_slot(physics))
 
     def task_privileged(self, physics) -> dict[str, np.ndarray]:
         return {"toaster_top_z": np.array([self.toaster_top_z(physics)]),

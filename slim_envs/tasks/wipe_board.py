@@ -6,10 +6,15 @@ Task:
 
     The marks are a grid of small square cells on the writing face (thin visual geoms, no collision); a
     stroke is the set of cells within a pen's half-width of a random curve. Erasing is physical: a cell is
-    erased when, at one of the erase checks (every ``ERASE_CHECK_SUBSTEPS`` physics substeps), the eraser's
-    felt collision geom is in contact with the board and the cell's centre lies inside the felt rectangle
-    and within ``FELT_CONTACT_TOL`` of the felt plane (so a tilted eraser only erases under the edge that
-    touches). An erased cell becomes invisible (its geom's alpha is set to 0 in the compiled model), so the
+    erased when, at one of the erase checks (every ``ERASE_CHECK_SUBSTEPS`` physics substeps), the felt
+    wipes the board and the cell is under the felt. The felt wipes when its face is the eraser face that
+    faces the board (the felt normal is closer to the board's normal than any side's: an eraser on its side
+    or on end never wipes) and it presses on the board with at least ``MIN_WIPE_WEIGHTS`` (4) times the
+    eraser's weight (the hand pushes it down: a felt grazing the board, lying or sliding on it under its
+    own weight or just set down on it does not wipe). A cell is under the felt when its centre, in the felt's frame, lies inside the felt rectangle
+    and between ``FELT_CONTACT_TOL`` below the felt face and the felt's thickness above it (inside the
+    felt's block: the soft felt sinks into the board by up to ~8 mm when pressed), so a tilted eraser
+    only erases under the edge that touches. An erased cell becomes invisible (its geom's alpha is set to 0 in the compiled model), so the
     images show the progress a learned policy must see. Every episode reset redraws the marks.
 
 Randomizations (from the trial's layout seed):
@@ -67,7 +72,17 @@ MARKER_COLORS = (                # whiteboard marker inks (rgb)
 # Erasing.
 ERASE_CHECK_SUBSTEPS = 5         # physics substeps between erase checks (4 per control step)
 FELT_CONTACT_TOL = 0.0015        # m: a cell counts as under the felt if the felt plane is this close to it
+# The felt is the eraser's bottom block (prop.json collision_0, 18 mm thick; read from the compiled box): a
+# cell deeper into it than its thickness would be behind the felt, so that is the upper bound of the
+# felt-frame height of a cell under it (``felt_thickness``).
+# Pressure: the felt-board contacts must carry at least this multiple of the eraser's own weight. An eraser
+# lying (or pushed) flat on the board carries 1x; a load set down on a damped spring (the soft felt contact)
+# peaks at most at twice its static value, so an eraser put down or dropped a few millimetres stays below
+# 2x. 4x leaves a margin above that and asks for the hand to press the felt down; the expert presses with
+# 7-20 N (14-40x) while it sweeps.
+MIN_WIPE_WEIGHTS = 4.0
 WIPED_FRACTION = 0.9
+NEAR_WIPED_FRACTION = 0.5        # "close to done" for the failure label (never scored)
 
 # Grasp milestone.
 LIFT_HEIGHT = 0.02
@@ -91,6 +106,7 @@ class WipeBoard(TableTask):
         horizon=400,
         milestones=(Milestone("eraser_grasped", 0.5), Milestone("board_wiped", 1.0)),
     )
+    MANIPULATED = ("eraser",)
     SUBSTEP_CHECK_EVERY = ERASE_CHECK_SUBSTEPS
 
     def build_scene(self) -> None:
@@ -131,6 +147,7 @@ class WipeBoard(TableTask):
         self._board_body = self.scene.body_id(physics, self.board)
         self._cell_geoms = np.array([int(physics.bind(g).element_id) for g in self._cell_geom_els])
         self._felt_geom = np.array([int(physics.bind(self._felt_geom_el).element_id)])
+        self.felt_thickness = 2.0 * float(physics.model.ptr.geom_size[self._felt_geom[0], 2])   # a box: half sizes
 
     # ------------------------------------------------------------------ per episode
     def initialize_layout(self, physics, rng: np.random.Generator) -> None:
@@ -182,23 +199,58 @@ class WipeBoard(TableTask):
     def felt_on_board(self, physics) -> bool:
         return self.contacts_between(physics, self._felt_geom, self.body_geoms(physics, self.board)) > 0
 
-    def erase_under_felt(self, physics) -> int:
-        """Erase the marks under the felt if it touches the board; returns how many were erased now."""
-        if not self.felt_on_board(physics):
-            return 0
+    def felt_board_force(self, physics) -> float:
+        """Total normal force (N) of the felt's contacts with the board."""
+        model, data = physics.model.ptr, physics.data.ptr
+        board = self._geom_mask(physics, self.body_geoms(physics, self.board))
+        felt = int(self._felt_geom[0])
+        wrench = np.zeros(6)
+        total = 0.0
+        for i in range(data.ncon):
+            g1, g2 = int(data.contact.geom1[i]), int(data.contact.geom2[i])
+            if (g1 == felt and board[g2]) or (g2 == felt and board[g1]):
+                mujoco.mj_contactForce(model, data, i, wrench)
+                total += float(wrench[0])
+        return total
+
+    def min_wipe_force(self, physics) -> float:
+        """MIN_WIPE_WEIGHTS times the eraser's weight (N), from the compiled model."""
+        body = self.scene.body_id(physics, self.eraser)
+        model = physics.model.ptr
+        return MIN_WIPE_WEIGHTS * float(model.body_subtreemass[body]) * float(-model.opt.gravity[2])
+
+    def felt_faces_board(self, physics, rot: np.ndarray) -> bool:
+        """The felt face is the eraser face turned to the board: the board's normal, in the eraser's frame,
+        points most nearly along the felt's outward normal (-z) rather than along a side (+-x, +-y) or the
+        top. For a tilt about one axis this is a tilt under 45 degrees."""
         data = physics.data.ptr
+        board_up = data.xmat[self._board_body].reshape(3, 3)[:, 2]
+        local = inverse_transform_points(board_up[None], rot)[0]       # the board normal in the eraser frame
+        return bool(local[2] > abs(local[0]) and local[2] > abs(local[1]))
+
+    def wiping(self, physics, rot: np.ndarray) -> bool:
+        """The felt wipes: it touches the board, faces it and presses on it (see the module doc)."""
+        return (self.felt_on_board(physics) and self.felt_faces_board(physics, rot)
+                and self.felt_board_force(physics) >= self.min_wipe_force(physics))
+
+    def erase_under_felt(self, physics) -> int:
+        """Erase the marks under the felt if it wipes the board; returns how many were erased now."""
         remaining = np.flatnonzero(self._marked & ~self._erased)
-        if remaining.size == 0:
+        if remaining.size == 0 or not self.felt_on_board(physics):
             return 0
-        half = np.asarray(self.eraser_spec.dims["felt_half"])
         felt_pos, felt_quat = self.object_pose(physics, "eraser")      # origin = felt face centre
         rot = np.empty(9)
         mujoco.mju_quat2Mat(rot, felt_quat)
+        rot = rot.reshape(3, 3)
+        if not self.wiping(physics, rot):
+            return 0
+        data = physics.data.ptr
+        half = np.asarray(self.eraser_spec.dims["felt_half"])
         # Cell centres on the face (geom_xpos is the box centre, half a thickness above the face).
         points = data.geom_xpos[self._cell_geoms[remaining]] - CELL_THICKNESS / 2 * data.xmat[self._board_body].reshape(3, 3)[:, 2]
         local = inverse_transform_points(points - felt_pos, rot)                # rows: cell positions in the felt frame
         under = ((np.abs(local[:, 0]) <= half[0]) & (np.abs(local[:, 1]) <= half[1])
-                 & (local[:, 2] >= -FELT_CONTACT_TOL))
+                 & (local[:, 2] >= -FELT_CONTACT_TOL) & (local[:, 2] <= self.felt_thickness))
         hit = remaining[under]
         if hit.size:
             self._erased[hit] = True
@@ -218,6 +270,10 @@ class WipeBoard(TableTask):
         grasped = (self.held_by_hand(physics, self.eraser) and not on_support
                    and eraser_pos[2] > LIFT_HEIGHT)     # resting height is z = 0 (origin at the felt face)
         return {"eraser_grasped": bool(grasped), "board_wiped": self.erased_fraction >= WIPED_FRACTION}
+
+    def near_goal(self, physics) -> bool:
+        """At least NEAR_WIPED_FRACTION of the marks are erased."""
+        return self.erased_fraction >= NEAR_WIPED_FRACTION
 
     def task_privileged(self, physics) -> dict[str, np.ndarray]:
         data = physics.data.ptr
