@@ -52,7 +52,7 @@ def register(task: str, condition: str) -> None:
 
 
 def register_all() -> None:
-    """Register every (task, condition) of both grids (idempotent), e.g. ``SlimBench/carrot_in_bowl-nominal-v2``;
+    """Register every (task, condition) of both grids (idempotent), e.g. ``SlimBench/carrot_in_bowl-nominal-v3``;
     other compositions register when ``slim_envs.make_gym`` first asks for them."""
     for task in TASKS:
         for condition in CONDITIONS + EXTENDED_GRID:

@@ -7,6 +7,9 @@ from __future__ import annotations
 
 import argparse
 import functools
+from pathlib import Path
+
+from slim_envs.protocol import PROTOCOL_VERSION
 
 DB_HELP = ("SQLAlchemy database URL, e.g. sqlite:///board.sqlite or postgresql+psycopg://user@host/db "
            "(default: $SLIM_LEADERBOARD_DB, else leaderboard/leaderboard.sqlite in a checkout, "
@@ -101,10 +104,20 @@ def cmd_show(args) -> int:
     from slim_envs.leaderboard import tables   # local: sqlalchemy only for board commands
     from slim_envs.leaderboard.board import build_board   # local: sqlalchemy only for board commands
     from slim_envs.leaderboard.storage import list_entries   # local: sqlalchemy only for board commands
+    if args.condition and not args.metrics:
+        raise ValueError("--condition selects the episodes of --metrics; give --metrics too")
     with _database(args) as engine:
-        board = build_board(list_entries(engine))
-    fmt = {"table": tables.format_text, "md": tables.format_markdown, "json": tables.format_json}[args.format]
-    print(fmt(board))
+        entries = list_entries(engine)
+        board = build_board(entries)
+        fmt = {"table": tables.format_text, "md": tables.format_markdown, "json": tables.format_json}[args.format]
+        print(fmt(board))
+        if args.metrics:
+            from slim_envs.leaderboard import failures   # local: sqlalchemy only for board commands
+            conditions = [args.condition] if args.condition else None
+            for entry in entries:
+                summary = failures.summarize(failures.records_of(engine, entry.id), conditions)
+                print("\n" + failures.format_text(f"entry {entry.id} {entry.name}"
+                                                  + (f" ({args.condition})" if args.condition else ""), summary))
     return 0
 
 
@@ -151,10 +164,8 @@ def cmd_verify(args) -> int:
 
 @_database_errors
 def cmd_rescore(args) -> int:
-    from pathlib import Path
     from slim_envs.leaderboard import rescore   # local: sqlalchemy and MuJoCo only for board commands
     from slim_envs.leaderboard.names import check_name   # local: sqlalchemy only for board commands
-    from slim_envs.protocol import PROTOCOL_VERSION
     if args.name is not None:
         check_name(args.name)
     as_path = Path(args.entry)
@@ -180,7 +191,7 @@ def cmd_rescore(args) -> int:
     from slim_envs.leaderboard.storage import DuplicateSubmission, insert_submission   # local: sqlalchemy
     from slim_envs.leaderboard.validate import load_results, validate_results   # local: sqlalchemy
     results, results_dir = load_results(path)
-    sub = validate_results(results, results_dir)
+    sub = validate_results(results, results_dir, allow_partial=args.allow_partial)
     notes = (f"{source.name} re-scored under protocol v{PROTOCOL_VERSION} from its action logs: "
              f"{sum(result.changes().values())} of {len(results['per_episode'])} episodes changed score "
              f"(every episode's old and new score: {rescore.RESCORE_NOTE})")
@@ -235,6 +246,10 @@ def add_leaderboard_parser(subparsers) -> None:
                                     "intervals), with the success rate beside it (95%% Wilson intervals); "
                                     "unverified, failed and partial entries listed apart")
     s.add_argument("--format", choices=("table", "md", "json"), default="table")
+    s.add_argument("--metrics", action="store_true",
+                   help="also how each entry's episodes failed, per task (never ranked): the funnel (reached, "
+                        "grasped, near the goal, finished), the failure labels and the trace metrics")
+    s.add_argument("--condition", default=None, help="with --metrics: only the episodes of this condition")
     s.set_defaults(func=cmd_show)
 
     s = sub.add_parser("compare", help="paired comparison of two entries on their shared trials")
@@ -277,6 +292,8 @@ def add_leaderboard_parser(subparsers) -> None:
                    help="re-score a results folder where it is: its results.json is kept as "
                         "results.protocol-v<old>.json beside the new one")
     s.add_argument("--no-submit", action="store_true", help="write the re-scored results only; store nothing")
+    s.add_argument("--allow-partial", action="store_true",
+                   help="store a re-scored sub-grid of the protocol (shown apart, not ranked), as submit's")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=cmd_rescore)
 

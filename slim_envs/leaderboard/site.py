@@ -24,7 +24,7 @@ import os
 import shutil
 from pathlib import Path
 
-from slim_envs.leaderboard import storage
+from slim_envs.leaderboard import failures, storage
 from slim_envs.locations import runs_home
 from slim_envs.leaderboard.board import Board, Row
 from slim_envs.leaderboard.compare import verdict
@@ -43,6 +43,7 @@ _SITE_CSS = _CSS + """
 td.heat { text-align: center; min-width: 6em; font-weight: 600; }
 td.better { background: #d9f0d3; } td.worse { background: #f8d5d0; } td.even { background: #f4f4f4; }
 td.left, th.left { text-align: left; }
+span.bar { display: inline-block; height: 0.8em; background: #6a9fd4; vertical-align: middle; }
 .scale { display: inline-block; width: 16em; height: 1em; vertical-align: middle; border: 1px solid #ccc;
          background: linear-gradient(to right, rgb(215,48,39), rgb(254,224,139), rgb(26,152,80)); }
 nav a { margin-right: 1em; }
@@ -262,7 +263,8 @@ def _comparison_list(entry: storage.Entry, others: list[tuple[storage.Entry, Pai
 
 
 def entry_page(row: Row, records: list[dict], videos: dict[tuple, str],
-               others: list[tuple[storage.Entry, PairComparison]]) -> str:
+               others: list[tuple[storage.Entry, PairComparison]], traced: list[dict] = ()) -> str:
+    """``traced``: the results file's per-episode records (their metrics and failure labels)."""
     e, s = row.entry, row.summary
     facts = [("policy", cell_text(e.policy_spec, 200)), ("grid", e.grid.describe()),
              ("overall progress", f"{s.overall:.1f} [95% CI {s.overall_ci[0]:.1f}, {s.overall_ci[1]:.1f}]"),
@@ -275,12 +277,18 @@ def entry_page(row: Row, records: list[dict], videos: dict[tuple, str],
         facts.insert(1, ("notes", cell_text(e.notes, MAX_NOTES_CHARS)))
     table = "".join(f'<tr><th class="left">{html.escape(k)}</th><td class="left">{html.escape(v)}</td></tr>'
                     for k, v in facts)
+    summary = failures.summarize(list(traced))
     video_note = (f"{len(videos)} of {len(records)} episodes have a video." if videos else
                   "No videos: the run was not found under --runs, or it was evaluated without --video.")
     body = f"""<h1>{html.escape(_name(e))}</h1>
 <table id="facts">{table}</table>
 <h2>Progress per task x condition</h2>
 {heat_map(row)}
+<h2>How the episodes went (never ranked)</h2>
+<p>Funnel per task: the share of trials that reached an object to move, grasped one, came near the goal and
+finished (slim_envs.evaluation.trace); then each task's failure labels and mean trace metrics.</p>
+{failures.funnel_html(summary)}
+{failures.labels_html(summary)}
 <h2>Paired comparison with the other entries</h2>
 {_comparison_list(e, others)}
 <h2>Episodes</h2>
@@ -325,6 +333,7 @@ def write_site(board: Board, engine, out: Path, runs=(DEFAULT_RUNS,)) -> dict[st
             if pc is not None:
                 others.append((other.entry, pc if e.id < other.entry.id else pc.flipped()))
         records = storage.episode_records(engine, e.id, actions=False)
-        (out / entry_file(e.id)).write_text(entry_page(row, records, videos, others))
+        traced = failures.records_of(engine, e.id)
+        (out / entry_file(e.id)).write_text(entry_page(row, records, videos, others, traced))
     paths.update({"entries": out / ENTRY_DIR, "compare": out / COMPARE_DIR})
     return paths
