@@ -179,10 +179,13 @@ def cmd_rescore(args) -> int:
     else:
         with _database(args) as engine:
             source = rescore.source_from_entry(engine, args.entry)
+    if args.in_place and (source.results.get("protocol") or {}).get("version") == PROTOCOL_VERSION:
+        raise ValueError(f"{args.entry} is already protocol v{PROTOCOL_VERSION}: nothing to re-score in place "
+                         "(give --out to re-score it into another folder)")
     name = check_name(args.name or f"{source.name}-v{PROTOCOL_VERSION}")
     out = Path(args.out) if args.out else Path("runs") / "rescore" / name
     if not args.in_place and (out / "results.json").exists():
-        raise FileExistsError(f"{out / 'results.json'} exists already; give another --out or delete it")
+        raise ValueError(f"{out / 'results.json'} exists already; give another --out or delete it")
     result = rescore.rescore(source, show_progress=not args.quiet)
     path = rescore.write_in_place(result, source.folder) if args.in_place else rescore.write(result, out)
     print(f"{source.name}: {result.summary()}; wrote {path} and {path.parent / rescore.RESCORE_NOTE}")

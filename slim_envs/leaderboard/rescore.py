@@ -209,7 +209,7 @@ def write_in_place(rescored: Rescored, folder: Path) -> Path:
     old_version = rescored.results["rescore"]["from_protocol_version"]
     kept = folder / f"results.protocol-v{old_version}.json"
     if kept.exists():
-        raise FileExistsError(f"{kept} exists already: {folder} was re-scored before; restore its results.json "
+        raise ValueError(f"{kept} exists already: {folder} was re-scored before; restore its results.json "
                               "from it (or git) first")
     shutil.copyfile(folder / "results.json", kept)
     return write(rescored, folder)
