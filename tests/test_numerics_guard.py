@@ -14,7 +14,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1] / "slim_envs"
 SIM_PATH = sorted([*ROOT.glob("robot/*.py"), *ROOT.glob("tasks/*.py"), *ROOT.glob("experts/*.py"),
                    *ROOT.glob("conditions/*.py"), ROOT / "env.py", ROOT / "arena.py", ROOT / "props.py",
-                   ROOT / "scene.py",
+                   ROOT / "scene.py", ROOT / "evaluation" / "trace.py",
                    ROOT / "numerics.py", ROOT / "policies" / "builtin.py"])
 FORBIDDEN_NP = {"dot", "vdot", "matmul", "einsum", "inner", "outer", "tensordot", "kron", "linalg",
                 "sin", "cos", "tan", "arcsin", "arccos", "arctan", "arctan2", "sinh", "cosh", "tanh",

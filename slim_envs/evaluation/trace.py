@@ -38,6 +38,7 @@ import math
 
 import numpy as np
 
+from slim_envs.numerics import norm, row_norms
 from slim_envs.spec import CONTROL_DT
 
 FAILURE_LABELS = ("success", "policy_error", "undid_milestone", "timed_out_near_goal", "timed_out_holding",
@@ -111,23 +112,30 @@ class EpisodeTrace:
             self.counts["joint_limit_steps"] += 1
         tcp = self._positions[-1]
         if self.first_reach is None and any(
-                np.linalg.norm(task.object_pose(physics, n)[0] - tcp) < REACH_DISTANCE for n in self._objects):
+                norm(task.object_pose(physics, n)[0] - tcp) < REACH_DISTANCE for n in self._objects):
             self.first_reach = step
         self.held_now = any(task.held_by_hand(physics, task.task_objects[n]) for n in self._objects)
         if self.held_now and self.first_grasp is None:
             self.first_grasp = step
         self.ever_near_goal |= bool(task.near_goal(physics))
 
+    # Sums run left to right over Python floats (slim_envs.numerics): the same bits on every CPU.
     def _jerk(self) -> float:
         p = np.asarray(self._positions)
         if len(p) < 4:
             return 0.0
         jerk = np.diff(p, n=3, axis=0) / CONTROL_DT ** 3
-        return float(np.sqrt(np.mean(np.sum(jerk * jerk, axis=1))))
+        total = 0.0
+        for x in row_norms(jerk).tolist():
+            total += x * x
+        return math.sqrt(total / len(jerk))
 
     def _path(self) -> float:
         p = np.asarray(self._positions)
-        return float(np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1))) if len(p) > 1 else 0.0
+        total = 0.0
+        for x in (row_norms(np.diff(p, axis=0)).tolist() if len(p) > 1 else []):
+            total += x
+        return total
 
     def label(self, error) -> str:
         task, physics = self.env.task, self.env.physics
