@@ -14,8 +14,9 @@ Metrics (``summary()["metrics"]``):
   for the table top;
 - ``max_contact_force_n``: the largest normal force of any contact of the robot (N);
 - ``joint_limit_steps``: control steps with an arm joint within ``JOINT_LIMIT_MARGIN`` of a limit;
-- ``first_reach_step`` / ``first_grasp_step``: the first control step with the tool centre within
-  ``REACH_DISTANCE`` of an object to move / with one of them pinched by two fingers (None: never);
+- ``first_reach_step`` / ``first_grasp_step``: the first control step at which the robot touched an object
+  to move or had the tool centre within ``REACH_DISTANCE`` of its origin / pinched one by two fingers
+  (None: never; a grasp is a reach);
   ``ever_near_goal``: whether ``task.near_goal`` held at some step (the milestones' own steps are in the
   record's ``milestones``).
 
@@ -94,7 +95,7 @@ class EpisodeTrace:
         if self._last_grip is not None and grip != self._last_grip:
             self.counts["gripper_switches"] += 1
         self._last_grip = grip
-        collateral = table = False
+        collateral = table = touched = False
         wrench = np.zeros(6)
         for i in range(data.ncon):
             g1, g2 = int(data.contact.geom1[i]), int(data.contact.geom2[i])
@@ -103,6 +104,7 @@ class EpisodeTrace:
             other = self._kind[g2] if self._robot[g1] else self._kind[g1]
             collateral |= other == 3
             table |= other == 2
+            touched |= other == 1
             mujoco.mj_contactForce(model, data, i, wrench)
             self.max_force = max(self.max_force, float(wrench[0]))
         self.counts["collateral_contact_steps"] += int(collateral)
@@ -111,10 +113,10 @@ class EpisodeTrace:
         if np.any((q - self._ranges[:, 0] < JOINT_LIMIT_MARGIN) | (self._ranges[:, 1] - q < JOINT_LIMIT_MARGIN)):
             self.counts["joint_limit_steps"] += 1
         tcp = self._positions[-1]
-        if self.first_reach is None and any(
-                norm(task.object_pose(physics, n)[0] - tcp) < REACH_DISTANCE for n in self._objects):
-            self.first_reach = step
         self.held_now = any(task.held_by_hand(physics, task.task_objects[n]) for n in self._objects)
+        if self.first_reach is None and (touched or self.held_now or any(
+                norm(task.object_pose(physics, n)[0] - tcp) < REACH_DISTANCE for n in self._objects)):
+            self.first_reach = step
         if self.held_now and self.first_grasp is None:
             self.first_grasp = step
         self.ever_near_goal |= bool(task.near_goal(physics))
@@ -165,10 +167,12 @@ class EpisodeTrace:
 
 
 def funnel_stages(rec: dict) -> dict[str, bool]:
-    """Which funnel stages an episode record reached (records without metrics: none known)."""
+    """Which funnel stages an episode record reached (records without metrics: none known). Cumulative: a
+    stage counts the episodes that got at least this far (a grasp is a reach; coming near the goal or
+    finishing, even by pushing, passes the stages before)."""
     m = rec.get("metrics") or {}
     finished = rec.get("failure") == "success"
-    return {"reached": m.get("first_reach_step") is not None or finished,
-            "grasped": m.get("first_grasp_step") is not None or finished,
-            "near_goal": bool(m.get("ever_near_goal")) or finished,
-            "finished": finished}
+    near = bool(m.get("ever_near_goal")) or finished
+    grasped = m.get("first_grasp_step") is not None or near
+    return {"reached": m.get("first_reach_step") is not None or grasped, "grasped": grasped,
+            "near_goal": near, "finished": finished}
