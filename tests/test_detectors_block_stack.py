@@ -34,7 +34,7 @@ def env():
 def put(env, color: str, xy, level: int = 0, yaw: float = 0.0) -> None:
     """A block upright at ``xy`` (level 0 on the table), 1 mm above its support, at rest."""
     task = env.task
-    z = task.rest_height(env.physics, task.blocks[color]) + level * (BLOCK_SIZE + 0.001)
+    z = task.scene.rest_height(env.physics, task.blocks[color]) + level * (BLOCK_SIZE + 0.001)
     place_on_table(env.physics, task, color, xy, yaw=yaw, z=z)
     forward(env)
 

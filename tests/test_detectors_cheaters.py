@@ -39,7 +39,7 @@ class NeverLetGo:
             self.queue = list(self.expert.act(obs))
         action = np.array(self.queue.pop(0), np.float32)
         task = env.task
-        self.gripped |= any(task.held_by_hand(env.physics, task.task_objects[o]) for o in self.objects)
+        self.gripped |= any(task.held_by_hand(env.physics, task.scene.task_objects[o]) for o in self.objects)
         if self.gripped:
             action[6] = 1.0
         return action
@@ -67,7 +67,7 @@ def test_pushing_the_red_block_against_blue_without_a_grasp_is_not_a_stack():
         env.reset()
         task, physics = env.task, env.physics
         blue = task.object_pose(physics, "blue")[0]
-        place_on_table(physics, task, "red", blue[:2] + (0.08, 0.0), z=task.rest_height(physics, task.blocks["red"]))
+        place_on_table(physics, task, "red", blue[:2] + (0.08, 0.0), z=task.scene.rest_height(physics, task.blocks["red"]))
         dof = task.object_addresses("red")[1]
         trace = EpisodeTrace(env)
         for _ in range(20):

@@ -61,7 +61,7 @@ class EpisodeTrace:
         model = physics.model.ptr
         moved = set()
         for name in self._objects:
-            moved.update(int(g) for g in task.body_geoms(physics, task.task_objects[name]))
+            moved.update(int(g) for g in task.body_geoms(physics, task.scene.task_objects[name]))
         table = set(int(g) for g in task.table_geoms(physics))
         # Geom -> 0 ignored (the robot itself, the floor and walls), 1 an object to move, 2 the table top,
         # 3 anything else (collateral: other task objects, static ones, distractors).
@@ -113,7 +113,7 @@ class EpisodeTrace:
         if np.any((q - self._ranges[:, 0] < JOINT_LIMIT_MARGIN) | (self._ranges[:, 1] - q < JOINT_LIMIT_MARGIN)):
             self.counts["joint_limit_steps"] += 1
         tcp = self._positions[-1]
-        self.held_now = any(task.held_by_hand(physics, task.task_objects[n]) for n in self._objects)
+        self.held_now = any(task.held_by_hand(physics, task.scene.task_objects[n]) for n in self._objects)
         if self.first_reach is None and (touched or self.held_now or any(
                 norm(task.object_pose(physics, n)[0] - tcp) < REACH_DISTANCE for n in self._objects)):
             self.first_reach = step

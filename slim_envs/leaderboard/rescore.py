@@ -101,7 +101,7 @@ def replay_record(env, rec: dict) -> tuple[dict, np.ndarray]:
     horizon = env.task.INFO.horizon
     ends_early = not error and not ts.last() and summary["steps"] < horizon
     new = {key: rec[key] for key in ("task", "condition", "trial") if key in rec}
-    new.update(protocol.EpisodeSeeds(rec["task"], rec["trial"], rec["condition"]).record())
+    new.update(protocol.episode_seeds(rec["task"], rec["trial"], rec["condition"]).record())
     new.update({
         "score": 0.0 if error else summary["score"], "milestones": summary["milestones"],
         "steps": summary["steps"],

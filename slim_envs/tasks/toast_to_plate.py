@@ -130,7 +130,7 @@ class ToastToPlate(TableTask):
 
     def _toaster_points(self, physics) -> np.ndarray:
         if self._toaster_points_cache is None:
-            self._toaster_points_cache = self.collision_points(physics, self.toaster)
+            self._toaster_points_cache = self.scene.collision_points(physics, self.toaster)
         return self._toaster_points_cache
 
     def out_of_slot(self, physics) -> bool:

@@ -47,7 +47,7 @@ def run(env, steps: int, action=STILL, trace: EpisodeTrace | None = None) -> dic
 
 def push(env, name: str, force) -> None:
     """A constant external force (N, world frame) on a task object's body until the next call (zeros stop it)."""
-    body = env.task.scene.body_id(env.physics, env.task.task_objects[name])
+    body = env.task.scene.body_id(env.physics, env.task.scene.task_objects[name])
     env.physics.data.ptr.xfrc_applied[body] = (*np.asarray(force, float), 0.0, 0.0, 0.0)
 
 
@@ -81,4 +81,4 @@ def touches_arm_link(env, name: str) -> bool:
     task, physics = env.task, env.physics
     hand = task.robot.hand_geom_ids(physics)
     arm = np.setdiff1d(task.robot.robot_geom_ids(physics), hand)
-    return task.contacts_between(physics, task.body_geoms(physics, task.task_objects[name]), arm) > 0
+    return task.contacts_between(physics, task.body_geoms(physics, task.scene.task_objects[name]), arm) > 0
