@@ -219,10 +219,11 @@ def test_the_server_speaks_the_benchmarks_protocol(served):
         assert client.server_metadata["supports_reset"] is True and client.uses_privileged is False
         client.reset("put the carrot in the bowl", seed=5)
         assert inner.resets == [("put the carrot in the bowl", 5)]
-        obs = {"workspace_rgb": np.zeros((16, 16, 3), np.uint8), "wrist_rgb": np.full((16, 16, 3), 255, np.uint8),
-               "proprio": np.ones(17, np.float32), "instruction": "put the carrot in the bowl"}
+        obs = {"workspace_rgb": np.zeros((16, 16, 3), np.uint8), "wrist_rgb": np.full((16, 16, 3), 51, np.uint8),
+               "proprio": np.full(17, 0.02, np.float32), "instruction": "put the carrot in the bowl"}
         chunk = client.act(mapping.wire_observation(obs, 8, "", resize))
-        np.testing.assert_allclose(chunk, np.full((3, 7), 1.0 + 17.0, np.float32))
+        # wrist mean 51 / 255 + the state's sum, inside [-1, 1] (the client clips actions to the range)
+        np.testing.assert_allclose(chunk, np.full((3, 7), 0.2 + 17 * 0.02, np.float32), rtol=1e-5)
         with pytest.raises(RemotePolicyError, match=r"raised an error:[\s\S]*shape \(17,\)"):
             client.act({**mapping.wire_observation(obs, 8, "", resize), "observation.state": np.ones(3, np.float32)})
     finally:

@@ -67,13 +67,16 @@ def test_results_table_shows_success_beside_progress():
 
 @pytest.fixture(scope="module")
 def reference():
+    """noop's committed results as a writer from before success rates left them (no success_rate block)."""
     results, results_dir = load_results(str(SUBMISSIONS_DIR / "noop"))
+    results = copy.deepcopy(results)
+    results["aggregate"].pop("success_rate", None)
     return results, results_dir
 
 
 def test_committed_results_lack_the_block_and_still_validate(reference):
     results, results_dir = reference
-    assert "success_rate" not in results["aggregate"]   # written before success rates: left as committed
+    assert "success_rate" not in results["aggregate"]   # as written before success rates
     validate_results(results, results_dir)
 
 

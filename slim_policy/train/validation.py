@@ -40,7 +40,7 @@ def evaluate_val(model: SlimModel, stats: NormStats, language: LanguageCache, ta
             try:
                 scores = []
                 for trial in range(trials):
-                    record = run_episode(env, policy, EpisodeKey(task, CONDITION, trial), split="val",
+                    record = run_episode(env, policy, EpisodeKey(task, CONDITION, trial),
                                          policy_timeout_s=None)
                     scores.append(record["score"])
                     if record["error"]:
