@@ -13,7 +13,6 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 from slim_envs.policies.lerobot import venv as lerobot_venv
@@ -35,35 +34,10 @@ def _run(cmd, timeout=1800) -> subprocess.CompletedProcess:
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
 
 
-def _missing_ffmpeg(stderr: str) -> bool:
-    return "torchcodec" in stderr and "libav" in stderr
-
-
 def ensure(venv: Path, steps, check: str) -> tuple[str | None, str]:
-    """(python of the venv, a note): the venv is (re)built when its check import fails for another reason
-    than missing system libraries. (None, why) when it cannot be built or imported here."""
-    python = venv / "bin" / "python"
-    ffmpeg_hint = f"torchcodec needs FFmpeg's shared libraries: apt-get install {FFMPEG_LIBS}"
-    if python.exists():
-        res = _run([str(python), "-c", check])
-        if res.returncode == 0:
-            return str(python), f"reused {venv}"
-        if _missing_ffmpeg(res.stderr):
-            return None, ffmpeg_hint
-    start = time.monotonic()
-    made = _run([sys.executable, "-m", "venv", "--clear", str(venv)])
-    if made.returncode:
-        return None, f"cannot create {venv}: {made.stderr[-500:]}"
-    for step in steps:
-        res = _run(["nice", "-n", "19", str(python), "-m", "pip", "install", "-q", *step])
-        if res.returncode:
-            return None, f"pip install {' '.join(step)} failed in {venv}: {res.stderr[-1500:]}"
-    imported = _run([str(python), "-c", check])
-    if imported.returncode:
-        if _missing_ffmpeg(imported.stderr):
-            return None, ffmpeg_hint
-        return None, f"{check!r} fails in {venv}: {imported.stderr[-800:]}"
-    return str(python), f"built {venv} in {time.monotonic() - start:.0f} s"
+    """(python of the venv, a note), built by the LeRobot recipe's own builder (``slim_envs.policies.lerobot.venv``)
+    from this interpreter: the same rebuild rule and messages for both reader venvs."""
+    return lerobot_venv.ensure(venv, steps, check, base_python=sys.executable)
 
 
 def version(python: str, package: str) -> str:
