@@ -35,6 +35,13 @@ def test_a_folder_holding_another_programs_episodes_is_refused_and_left_alone(tm
     assert (target / "episodes.jsonl").read_bytes() == before and not (target / "results.json").exists()
 
 
+def test_a_fresh_run_reports_nothing_restored(tmp_path):
+    done = eval_cli("noop", tmp_path / "fresh")
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "restored from the run's own records" not in done.stderr
+    assert "restored" not in _results(tmp_path / "fresh")["run"]
+
+
 def test_a_users_own_files_are_never_overwritten_by_eval(tmp_path):
     mine = tmp_path / "my-notes"
     mine.mkdir()

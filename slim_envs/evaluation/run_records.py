@@ -55,6 +55,8 @@ class RunRecords:
         self.out, self.lock = Path(out), lock
         self.files: dict[Path, bytes] = {self.out / IDENTITY_NAME: _identity_bytes(identity)}
         episodes = self.out / EPISODES_NAME
+        if not episodes.exists() and not episodes.is_symlink():
+            _replace(episodes, b"")   # a fresh run's empty log is its own, not a file something removed
         self.files[episodes] = episodes.read_bytes() if episodes.is_file() and not episodes.is_symlink() else b""
         self.logs: dict[Path, bytes] = {}
         self.restored: list[str] = []
