@@ -1,8 +1,10 @@
 """SLIM: a language-conditioned visuomotor policy (Mixture-of-Transformers over observation latents and
 continuous action tokens, trained by masked trajectory prediction then flow matching).
 
-Modules: config (presets), vision (+ vision_weights), language, trunk, model, flow (time convention and
-the Euler integrator), objectives, ema, sampling, normalize, checkpoint, params, adapter, bench, cli.
+Modules: config (presets), vision_config (the vision encoder kinds and one config block each), vision (the
+ViT, + vision_weights), conv_encoder, encoders (builds the kind's encoder), language, trunk, model, flow (time
+convention and the Euler integrator), objectives, ema, sampling, normalize, checkpoint, params, adapter,
+bench, cli.
 
 It needs the [policy] extra (``pip install 'slim-bench[policy]'``: torch and the language encoder); without it
 this import fails with a MissingExtra that says so.

@@ -13,70 +13,14 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any, Mapping
 
+# The visual encoder's config (VisionConfig and one block per encoder kind, slim_policy.vision_config) is
+# re-exported here beside the rest of the config.
+from slim_policy.vision_config import (VISION_BLOCKS, VISION_ENCODERS, ConvConfig, VisionConfig,  # noqa: F401
+                                       ViTConfig, from_flat_dict, is_flat_dict, register_vision_encoder)
+
 # Objectives the trunk knows; each has its own learned condition embedding and attention mask.
 OBJECTIVES = ("policy", "idm", "fdm")
 TAU_SAMPLERS = ("uniform", "beta")
-# Visual encoders (built through slim_policy.encoders): the paper's DINOv2-shaped ViT, or a small
-# ResNet-style conv net for from-scratch training on small data (slim_policy.conv_encoder). The declared
-# kinds; each encoder class registers under its kind where it is defined (register_vision_encoder).
-VISION_KINDS = ("vit", "conv")
-#: kind -> encoder class, filled by the encoder modules (slim_policy.encoders imports them all)
-VISION_ENCODERS: dict[str, type] = {}
-
-
-def register_vision_encoder(kind: str):
-    """Class decorator: ``@register_vision_encoder("conv")`` on the encoder that ``VisionConfig(kind=...)``
-    builds (``cls(cfg)``); the kind must be declared in VISION_KINDS and registered once."""
-    def decorate(cls):
-        if kind not in VISION_KINDS:
-            raise ValueError(f"{cls.__name__} registers vision kind {kind!r}, which VISION_KINDS does not declare")
-        if VISION_ENCODERS.get(kind, cls) is not cls:
-            raise ValueError(f"vision kind {kind!r} is registered twice ({VISION_ENCODERS[kind].__name__}, "
-                             f"{cls.__name__})")
-        VISION_ENCODERS[kind] = cls
-        return cls
-    return decorate
-
-
-@dataclass(frozen=True)
-class VisionConfig:
-    """The visual encoder, returning dense patch tokens per view.
-
-    ``kind="vit"``: a DINOv2-style ViT (pre-norm blocks with LayerScale); ``patch_size`` is its patch side.
-    ``kind="conv"``: slim_policy.conv_encoder; ``patch_size`` is its total stride (a power of 2), ``width``
-    the channels of its last stage, ``depth`` the residual blocks per stage, ``norm_groups`` its GroupNorm
-    groups, ``keypoints`` the spatial-softmax keypoints read from its stride-``keypoint_stride`` feature
-    map (0: none; else one extra token per view carries their image coordinates); the ViT-only fields
-    (heads, mlp_ratio, pos_grid, registers, LayerScale) are unused.
-    Either way a view gives ``patches_per_view`` tokens of width ``width``.
-    """
-
-    image_size: int = 224          # every view is resized to image_size x image_size before the encoder
-    patch_size: int = 14
-    width: int = 768
-    depth: int = 12
-    heads: int = 12
-    mlp_ratio: float = 4.0
-    # Side of the learned position-embedding grid. DINOv2 was trained at 518 px = 37 x 14, so its table has
-    # 37 x 37 + 1 rows; it is interpolated to image_size // patch_size at run time.
-    pos_grid: int = 37
-    num_registers: int = 0         # DINOv2 "with registers" checkpoints use 4
-    layerscale_init: float = 1e-5
-    norm_eps: float = 1e-6
-    num_views: int = 2             # workspace + wrist
-    kind: str = "vit"              # one of VISION_KINDS
-    norm_groups: int = 8           # conv only: GroupNorm groups (reduced to a divisor of the channels)
-    keypoints: int = 0             # conv only: spatial-softmax keypoints per view (0 = no keypoint token)
-    keypoint_stride: int = 4       # conv only: the feature map (its stride) the keypoints are read from
-
-    @property
-    def grid(self) -> int:
-        return self.image_size // self.patch_size
-
-    @property
-    def patches_per_view(self) -> int:
-        """Tokens per view: the grid cells, plus the keypoint token when there are keypoints."""
-        return self.grid * self.grid + (1 if self.keypoints else 0)
 
 
 @dataclass(frozen=True)
@@ -125,21 +69,10 @@ class SlimConfig:
     ema_momentum: float = 0.999
 
     def __post_init__(self) -> None:
-        v, t = self.vision, self.trunk
-        if v.kind not in VISION_KINDS:
-            raise ValueError(f"vision.kind {v.kind!r} is not one of {VISION_KINDS}")
-        if v.kind == "conv" and (v.patch_size < 2 or v.patch_size & (v.patch_size - 1)):
-            raise ValueError(f"a conv encoder's patch_size is its total stride: a power of 2 >= 2, got {v.patch_size}")
-        if v.keypoints < 0:
-            raise ValueError(f"keypoints must be >= 0, got {v.keypoints}")
-        if v.keypoints and (v.kind != "conv" or v.keypoint_stride < 2 or v.keypoint_stride > v.patch_size
-                            or v.keypoint_stride & (v.keypoint_stride - 1)):
-            raise ValueError(f"keypoints need a conv encoder and a keypoint_stride that is a power of 2 in "
-                             f"[2, patch_size={v.patch_size}], got kind {v.kind!r}, stride {v.keypoint_stride}")
-        if v.image_size % v.patch_size:
-            raise ValueError(f"image_size {v.image_size} is not a multiple of patch_size {v.patch_size}")
-        if (v.kind == "vit" and v.width % v.heads) or t.width % t.heads:
-            raise ValueError("vision and trunk widths must be divisible by their head counts")
+        # The vision config validates itself (its blocks too); what is left spans configs.
+        t = self.trunk
+        if t.width % t.heads:
+            raise ValueError(f"trunk width {t.width} is not divisible by its {t.heads} heads")
         if self.obs_len > self.max_obs_positions:
             raise ValueError(f"observation stream has {self.obs_len} tokens but max_obs_positions is "
                              f"{self.max_obs_positions}")
@@ -188,8 +121,8 @@ PAPER = _register(SlimConfig(name="paper"))
 # MiniLM language encoder that ships inside a wheel.
 TINY = _register(SlimConfig(
     name="tiny",
-    vision=VisionConfig(image_size=64, patch_size=8, width=96, depth=2, heads=3, pos_grid=8,
-                        layerscale_init=0.1),
+    vision=VisionConfig(image_size=64, encoder=ViTConfig(patch_size=8, width=96, depth=2, heads=3, pos_grid=8,
+                                                         layerscale_init=0.1)),
     language=LanguageConfig(encoder="all-minilm-l6-v2", dim=384, max_tokens=16),
     trunk=TrunkConfig(width=128, depth=2, heads=4),
     num_action_registers=2,
@@ -207,8 +140,8 @@ TINY = _register(SlimConfig(
 # stride 8, 394 ms. Larger views did not pay here either (80 px: 2.6x slower per sample than 64 at stride 8).
 CPU = _register(SlimConfig(
     name="cpu",
-    vision=VisionConfig(kind="conv", image_size=64, patch_size=16, width=128, depth=1, heads=1, pos_grid=1,
-                        norm_groups=8, keypoints=32, keypoint_stride=4),
+    vision=VisionConfig(image_size=64, encoder=ConvConfig(stride=16, width=128, depth=1, norm_groups=8,
+                                                          keypoints=32, keypoint_stride=4)),
     language=LanguageConfig(encoder="all-minilm-l6-v2", dim=384, max_tokens=16),
     trunk=TrunkConfig(width=128, depth=2, heads=4),
     num_action_registers=2,
@@ -243,30 +176,53 @@ def same_weights_config(a: SlimConfig, b: SlimConfig) -> bool:
 
 
 def config_to_dict(config: SlimConfig) -> dict[str, Any]:
-    return dataclasses.asdict(config)
+    data = dataclasses.asdict(config)
+    v = config.vision      # the kind is the block's class, written beside it so the block reads back
+    data["vision"] = {"image_size": v.image_size, "num_views": v.num_views, "kind": v.kind,
+                      "encoder": dataclasses.asdict(v.encoder)}
+    return data
 
 
-# Fields added after checkpoints were first written, with the value every older checkpoint implies (a
-# checkpoint written before ``vision.kind`` existed holds a ViT). Only these may be absent; any other
-# missing field is still an error.
-_ADDED_LATER: dict[type, dict[str, Any]] = {VisionConfig: {"kind": "vit", "norm_groups": 8, "keypoints": 0,
-                                                            "keypoint_stride": 4}}
+# Fields added after checkpoints were first written, with the value every older checkpoint implies. Only
+# these may be absent; any other missing field is still an error. (The flat vision dict that checkpoints
+# held before each encoder kind had its own block is read by vision_config.from_flat_dict.)
+_ADDED_LATER: dict[type, dict[str, Any]] = {}
+_NESTED = {"language": LanguageConfig, "trunk": TrunkConfig}
 
 
 def _build(cls: type, data: Mapping[str, Any], where: str) -> Any:
     if not isinstance(data, Mapping):
         raise ValueError(f"{where}: expected an object, got {type(data).__name__}")
     data = {**_ADDED_LATER.get(cls, {}), **data}
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = sorted(set(data) - set(fields))
+    fields = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - fields)
     if unknown:
-        raise ValueError(f"{where}: unknown field(s) {unknown}")
-    missing = sorted(set(fields) - set(data))     # checkpoints write every field; a gap means a mismatch
+        kind = f" (a {cls.kind} encoder's block)" if cls in VISION_BLOCKS.values() else ""
+        raise ValueError(f"{where}: unknown field(s) {unknown}{kind}")
+    missing = sorted(fields - set(data))     # checkpoints write every field; a gap means a mismatch
     if missing:
         raise ValueError(f"{where}: missing field(s) {missing}")
-    nested = {"vision": VisionConfig, "language": LanguageConfig, "trunk": TrunkConfig}
-    kwargs = {k: _build(nested[k], v, f"{where}.{k}") if k in nested else v for k, v in data.items()}
+    kwargs = {k: (_build_vision(v, f"{where}.{k}") if k == "vision" else
+                  _build(_NESTED[k], v, f"{where}.{k}") if k in _NESTED else v) for k, v in data.items()}
     return cls(**kwargs)
+
+
+def _build_vision(data: Mapping[str, Any], where: str) -> VisionConfig:
+    """``{image_size, num_views, kind, encoder}``, the encoder block being the named kind's; or the flat
+    dict of an older checkpoint, migrated first."""
+    if not isinstance(data, Mapping):
+        raise ValueError(f"{where}: expected an object, got {type(data).__name__}")
+    if is_flat_dict(data):
+        data = from_flat_dict(data, where)
+    fields = {"image_size", "num_views", "kind", "encoder"}
+    unknown, missing = sorted(set(data) - fields), sorted(fields - set(data))
+    if unknown or missing:
+        raise ValueError(f"{where}: " + (f"unknown field(s) {unknown}" if unknown else f"missing field(s) {missing}"))
+    kind = data["kind"]
+    if kind not in VISION_BLOCKS:
+        raise ValueError(f"{where}.kind: {kind!r} is not a vision kind ({', '.join(VISION_BLOCKS)})")
+    return VisionConfig(image_size=data["image_size"], num_views=data["num_views"],
+                        encoder=_build(VISION_BLOCKS[kind], data["encoder"], f"{where}.encoder"))
 
 
 def config_from_dict(data: Mapping[str, Any]) -> SlimConfig:

@@ -1,13 +1,13 @@
-"""A small convolutional visual encoder for from-scratch training on little data (``VisionConfig.kind="conv"``).
+"""A small convolutional visual encoder for from-scratch training on little data (``ConvConfig``, kind "conv").
 
 Why: a ViT trained from scratch on a few hundred demos at 64 px learns slowly (no locality prior), which
 left SLIM-tiny leaning on proprio. A ResNet-style conv net has that prior built in and costs little on a CPU.
 
-Layout (the total stride equals ``patch_size``, so ``VisionConfig.grid`` means the same for both kinds):
+Layout (the total stride is ``stride``, the block's token stride, so ``VisionConfig.grid`` counts its cells):
 
     stem      3x3 conv, stride 2, GroupNorm, ReLU
     stage 0   ``depth`` residual blocks at stride 1 (after the stem)
-    stage k   a stride-2 residual block, then ``depth - 1`` more   (k = 1 .. log2(patch_size) - 1)
+    stage k   a stride-2 residual block, then ``depth - 1`` more   (k = 1 .. log2(stride) - 1)
     keypoints (``keypoints > 0``) a spatial softmax over the stride-``keypoint_stride`` feature map
     norm      LayerNorm over channels of every cell
 
@@ -29,15 +29,15 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from slim_policy.config import VisionConfig, register_vision_encoder
+from slim_policy.vision_config import ConvConfig, register_vision_encoder
 
 INIT_STD = 0.02
 MIN_CHANNELS = 16
 
 
-def stage_channels(cfg: VisionConfig) -> list[int]:
+def stage_channels(cfg: ConvConfig) -> list[int]:
     """Channels of each stage, the last one ``cfg.width``."""
-    stages = cfg.patch_size.bit_length() - 1                   # log2(patch_size): one halving per stage
+    stages = cfg.stride.bit_length() - 1                       # log2(stride): one halving per stage
     return [max(MIN_CHANNELS, cfg.width >> (stages - 1 - i)) for i in range(stages)]
 
 
@@ -87,13 +87,10 @@ class SpatialSoftmaxKeypoints(nn.Module):
         return torch.cat([ex, ey], dim=-1)                                                  # (N, 2K)
 
 
-@register_vision_encoder("conv")
+@register_vision_encoder(ConvConfig)
 class ConvEncoder(nn.Module):
-    def __init__(self, cfg: VisionConfig):
+    def __init__(self, cfg: ConvConfig):        # the block validated the stride and the keypoint stride
         super().__init__()
-        if cfg.patch_size < 2 or cfg.patch_size & (cfg.patch_size - 1):
-            raise ValueError(f"the conv encoder's total stride (patch_size) must be a power of 2 >= 2, "
-                             f"got {cfg.patch_size}")
         self.cfg = cfg
         chans = stage_channels(cfg)
         self.stem = nn.Sequential(nn.Conv2d(3, chans[0], 3, stride=2, padding=1, bias=False),
@@ -113,9 +110,9 @@ class ConvEncoder(nn.Module):
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
         """images (B, V, 3, S, S) normalised -> tokens (B, V, P, D): the (S / patch_size)^2 cells, then the
-        keypoint token when ``keypoints > 0`` (P = ``cfg.patches_per_view``)."""
+        keypoint token when ``keypoints > 0`` (P = ``VisionConfig.patches_per_view``)."""
         b, v, c, h, w = images.shape
-        s = self.cfg.patch_size
+        s = self.cfg.stride
         if h % s or w % s or h != w:
             raise ValueError(f"views must be square multiples of the total stride {s}, got {h}x{w}")
         x = self.stem(images.reshape(b * v, c, h, w))

@@ -18,7 +18,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from slim_policy.config import OBJECTIVES, SlimConfig
+from slim_policy.config import OBJECTIVES, SlimConfig, ViTConfig
 from slim_policy.trunk import ObsCache, Trunk
 from slim_policy.encoders import build_vision_encoder
 from slim_policy.vision_weights import load_vision_weights
@@ -192,7 +192,7 @@ def build_model(cfg: SlimConfig, device: str | torch.device = "cpu", dtype: torc
                 seed: int = 0, vision_weights: str | None = None) -> SlimModel:
     """Allocate the parameters once, directly in `dtype` on `device`, initialise them from `seed`, and
     optionally load a real DINOv2 checkpoint into the visual encoder."""
-    if vision_weights is not None and cfg.vision.kind != "vit":
+    if vision_weights is not None and not isinstance(cfg.vision.encoder, ViTConfig):
         raise ValueError(f"vision weights are DINOv2 ViT state dicts; preset {cfg.name!r} has a "
                          f"{cfg.vision.kind!r} encoder")
     with torch.device("meta"):

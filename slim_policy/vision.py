@@ -14,7 +14,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from slim_policy.config import VisionConfig, register_vision_encoder
+from slim_policy.vision_config import ViTConfig, register_vision_encoder
 
 # DINOv2 was trained on ImageNet-normalised RGB.
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
@@ -97,7 +97,7 @@ class Mlp(nn.Module):
 
 
 class Block(nn.Module):
-    def __init__(self, cfg: VisionConfig):
+    def __init__(self, cfg: ViTConfig):
         super().__init__()
         self.norm1 = nn.LayerNorm(cfg.width, eps=cfg.norm_eps)
         self.attn = Attention(cfg.width, cfg.heads)
@@ -111,9 +111,9 @@ class Block(nn.Module):
         return x + self.ls2(self.mlp(self.norm2(x)))
 
 
-@register_vision_encoder("vit")
+@register_vision_encoder(ViTConfig)
 class VisionTransformer(nn.Module):
-    def __init__(self, cfg: VisionConfig):
+    def __init__(self, cfg: ViTConfig):
         super().__init__()
         self.cfg = cfg
         d = cfg.width

@@ -66,7 +66,7 @@ def load_state_dict_strict(encoder: VisionTransformer, state: Mapping[str, torch
     if problems:
         cfg = encoder.cfg
         raise VisionWeightsError(
-            f"{source} does not fit the configured encoder (width {cfg.width}, depth {cfg.depth}, patch "
+            f"{source} does not fit the configured encoder (ViT block: width {cfg.width}, depth {cfg.depth}, patch "
             f"{cfg.patch_size}, pos_grid {cfg.pos_grid}, registers {cfg.num_registers}): " + "; ".join(problems))
     encoder.load_state_dict(state, strict=True)
 

@@ -17,6 +17,7 @@ from slim_policy.model import build_model
 from slim_policy.params import breakdown
 from slim_policy.sampling import predict_chunk
 from slim_policy.testing import random_views, torch_threads
+from tests.helpers.flat_vision import FLAT_VISION
 
 REPO = Path(__file__).resolve().parents[1]
 INPUT_SEED, NOISE_SEED, LANG_TOKENS = 1234, 99, 6
@@ -47,21 +48,6 @@ PRESETS = {
 }
 # trainable parameters and visual-encoder parameters of each preset
 PRESET_COUNTS = {"paper": (472_147_207, 86_580_480), "tiny": (1_870_311, 249_216), "cpu": (1_914_040, 316_721)}
-
-# The one flat vision dict every checkpoint held before each kind had its own block (fields of both kinds
-# in one namespace), as the presets wrote it.
-FLAT_VISION = {
-    "paper": {"image_size": 224, "patch_size": 14, "width": 768, "depth": 12, "heads": 12, "mlp_ratio": 4.0,
-              "pos_grid": 37, "num_registers": 0, "layerscale_init": 1e-05, "norm_eps": 1e-06, "num_views": 2,
-              "kind": "vit", "norm_groups": 8, "keypoints": 0, "keypoint_stride": 4},
-    "tiny": {"image_size": 64, "patch_size": 8, "width": 96, "depth": 2, "heads": 3, "mlp_ratio": 4.0,
-             "pos_grid": 8, "num_registers": 0, "layerscale_init": 0.1, "norm_eps": 1e-06, "num_views": 2,
-             "kind": "vit", "norm_groups": 8, "keypoints": 0, "keypoint_stride": 4},
-    "cpu": {"image_size": 64, "patch_size": 16, "width": 128, "depth": 1, "heads": 1, "mlp_ratio": 4.0,
-            "pos_grid": 1, "num_registers": 0, "layerscale_init": 1e-05, "norm_eps": 1e-06, "num_views": 2,
-            "kind": "conv", "norm_groups": 8, "keypoints": 32, "keypoint_stride": 4},
-}
-
 
 @pytest.fixture(autouse=True)
 def _one_thread():

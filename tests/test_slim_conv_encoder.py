@@ -19,24 +19,24 @@ def _one_thread():
         yield
 
 
-def _hash_cpu(**vision):
+def _hash_cpu(image_size, **block):
     # The cpu preset's encoder at stride 8 unless told otherwise: these tests pin the grid they reason about.
     cfg = get_config("cpu")
     # No keypoint token unless asked for, so the tokens are exactly the grid's cells.
-    v = dataclasses.replace(cfg.vision, **{"patch_size": 8, "keypoints": 0, **vision})
+    v = dataclasses.replace(cfg.vision.with_encoder(**{"stride": 8, "keypoints": 0, **block}), image_size=image_size)
     return dataclasses.replace(cfg, vision=v, language=dataclasses.replace(cfg.language, encoder="hash"),
                                max_obs_positions=1 + 4 * v.patches_per_view)
 
 
 def _encoder(cfg, seed=0):
-    enc = ConvEncoder(cfg.vision)
+    enc = ConvEncoder(cfg.vision.encoder)
     enc.init_weights(torch.Generator().manual_seed(seed))
     return enc.eval()
 
 
 def test_cells_are_the_dense_tokens():
     cfg = _hash_cpu(image_size=32)
-    assert stage_channels(cfg.vision) == [32, 64, 128]                 # doubling to width, one per halving
+    assert stage_channels(cfg.vision.encoder) == [32, 64, 128]                 # doubling to width, one per halving
     out = _encoder(cfg)(torch.randn(3, 2, 3, 32, 32))
     assert out.shape == (3, 2, cfg.vision.patches_per_view, cfg.vision.width) == (3, 2, 16, 128)
 

@@ -94,7 +94,7 @@ def test_cached_sampling_equals_uncached():
 def test_tiny_overfits_one_batch():
     # One batch = fixed observations, actions, tau and eps (the generator is reseeded every step).
     # The tiny preset at 32 px (16 patches per view) keeps this under a few seconds on 2 shared cores.
-    cfg = tiny_hash_config(vision=dataclasses.replace(get_config("tiny").vision, image_size=32, pos_grid=4),
+    cfg = tiny_hash_config(vision=dataclasses.replace(get_config("tiny").vision.with_encoder(pos_grid=4), image_size=32),
                            max_obs_positions=65)
     model = build_model(cfg, seed=0).train()
     batch = random_batch(cfg, 4, torch.Generator().manual_seed(0))

@@ -43,7 +43,7 @@ def test_stage2_takes_the_norm_stats_of_its_init(tmp_path):
 def _random_dinov2_file(cfg, path):
     """A state dict in DINOv2's key layout with random values (std 1: far from our 0.02 init)."""
     with torch.device("meta"):
-        shapes = {k: v.shape for k, v in VisionTransformer(cfg.vision).state_dict().items()}
+        shapes = {k: v.shape for k, v in VisionTransformer(cfg.vision.encoder).state_dict().items()}
     g = torch.Generator().manual_seed(5)
     state = {k: torch.randn(s, generator=g) for k, s in shapes.items()}
     save_file(state, str(path))

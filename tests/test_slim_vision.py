@@ -5,12 +5,12 @@ import pytest
 import torch
 from safetensors.torch import save_file
 
-from slim_policy.config import VisionConfig, get_config
+from slim_policy.config import ViTConfig, get_config
 from slim_policy.testing import torch_threads
 from slim_policy.vision import VisionTransformer, preprocess
 from slim_policy.vision_weights import VisionWeightsError, load_vision_weights
 
-SMALL = VisionConfig(image_size=28, patch_size=14, width=32, depth=2, heads=2, pos_grid=4)
+SMALL = ViTConfig(patch_size=14, width=32, depth=2, heads=2, pos_grid=4)   # fed 28-px views: 2 x 2 patches
 OFFICIAL_BLOCK_KEYS = {"norm1.weight", "norm1.bias", "attn.qkv.weight", "attn.qkv.bias", "attn.proj.weight",
                        "attn.proj.bias", "ls1.gamma", "norm2.weight", "norm2.bias", "mlp.fc1.weight",
                        "mlp.fc1.bias", "mlp.fc2.weight", "mlp.fc2.bias", "ls2.gamma"}
@@ -30,7 +30,7 @@ def _vit(cfg=SMALL, seed=0):
 
 def test_official_key_layout_and_paper_shapes():
     with torch.device("meta"):
-        vit = VisionTransformer(get_config("paper").vision)
+        vit = VisionTransformer(get_config("paper").vision.encoder)
     keys = set(vit.state_dict())
     top = {"cls_token", "pos_embed", "mask_token", "patch_embed.proj.weight", "patch_embed.proj.bias",
            "norm.weight", "norm.bias"}
@@ -102,11 +102,11 @@ def test_build_model_loads_vision_weights(tmp_path):
     from slim_policy.model import build_model
     from slim_policy.testing import tiny_hash_config
     cfg = tiny_hash_config()
-    src = _vit(cfg.vision, seed=9)
+    src = _vit(cfg.vision.encoder, seed=9)
     path = tmp_path / "tiny_vit.safetensors"
     save_file({k: v.contiguous() for k, v in src.state_dict().items()}, str(path))
     model = build_model(cfg, seed=0, vision_weights=str(path))
     assert all(torch.equal(a, b) for a, b in zip(model.vision.state_dict().values(), src.state_dict().values()))
     with pytest.raises(VisionWeightsError, match="does not fit the configured encoder"):
-        build_model(tiny_hash_config(vision=dataclasses.replace(cfg.vision, width=48, heads=3)),
+        build_model(tiny_hash_config(vision=cfg.vision.with_encoder(width=48, heads=3)),
                     vision_weights=str(path))
