@@ -108,6 +108,36 @@ def test_overrides_and_run_identity(tmp_path):
         TrainOptions(stage=2, config="tiny", data=".", out=".", ema=False)
 
 
+def test_overrides_reach_the_vision_block_and_name_where_a_flat_field_went():
+    opts = TrainOptions(stage=1, config="cpu", data=".", out=".",
+                        overrides=("vision.image_size=32", "vision.encoder.keypoints=0", "vision.encoder.stride=8"))
+    model_cfg, _ = resolve_configs(opts)
+    assert model_cfg.vision.encoder == dataclasses.replace(get_config("cpu").vision.encoder, keypoints=0, stride=8)
+    assert model_cfg.vision.image_size == 32 and model_cfg.vision.patches_per_view == 16
+    for bad, match in (("vision.width=64", r"no settable field 'width' .*did you mean vision\.encoder\.width\?"),
+                       ("vision.kind=vit", "kind follows from the other fields"),
+                       ("vision.encoder.heads=2", "ConvConfig has no settable field 'heads'"),
+                       ("vision.encoder.stride=12", "power of 2")):
+        with pytest.raises(ValueError, match=match):
+            resolve_configs(dataclasses.replace(opts, overrides=(bad,)))
+
+
+def test_a_run_recorded_with_the_flat_vision_dict_still_resumes(tmp_path):
+    from tests.helpers.flat_vision import FLAT_VISION
+    opts = TrainOptions(stage=1, config="cpu", data=str(tmp_path), out=str(tmp_path / "r"))
+    model_cfg, train_cfg = resolve_configs(opts)
+    ident = identity(opts, model_cfg, train_cfg, 4, 10, 50)
+    # As an older writer recorded it: the same run, its vision config in the flat form.
+    (tmp_path / "r").mkdir()
+    flat = {**ident, "model_config": {**ident["model_config"], "vision": FLAT_VISION["cpu"]}}
+    (tmp_path / "r" / "run.json").write_text(json.dumps({"format": "slim-train-run/1", "identity": flat}))
+    check_or_write_run(tmp_path / "r", ident, {}, write=False)
+    other = identity(opts, dataclasses.replace(model_cfg, vision=model_cfg.vision.with_encoder(keypoints=8)),
+                     train_cfg, 4, 10, 50)
+    with pytest.raises(ValueError, match="differs in: model_config"):
+        check_or_write_run(tmp_path / "r", other, {}, write=False)
+
+
 def test_training_state_round_trip(tmp_path):
     cfg, tcfg = tiny_hash_config(), get_train_config("tiny")
     model = build_model(cfg, seed=0).train()

@@ -46,8 +46,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--val-tasks", default=None, help="comma-separated tasks for --val-every (default: all)")
     p.add_argument("--no-ema", action="store_true", help="Stage 1 ablation: FDM target from the online encoder")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a config field, e.g. vision.image_size=32 or train.stage1.warmup_steps=10 "
-                        "(repeatable; recorded in the run)")
+                   help="override a config field, e.g. vision.image_size=32, vision.encoder.width=64 (the "
+                        "encoder kind's own block) or train.stage1.warmup_steps=10 (repeatable; recorded in the run)")
     p.add_argument("--device", default=None, help="cpu | cuda (default: cuda when available)")
     p.add_argument("--keep", type=int, default=3, help="newest checkpoints to keep (default 3)")
     p.add_argument("--threads", type=int, default=None, help="torch intra-op threads (default: torch's)")

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from slim_policy.config import SlimConfig, config_to_dict, get_config
+from slim_policy.config import SlimConfig, config_from_dict, config_to_dict, get_config
 from slim_policy.train.config import TrainConfig, get_train_config, train_config_to_dict
 
 RUN_FILE = "run.json"
@@ -77,11 +77,25 @@ def _parse_value(current: Any, text: str, key: str) -> Any:
     raise ValueError(f"override {key}: field of type {type(current).__name__} cannot be set")
 
 
+def _nested_hint(obj: Any, path: list[str], key: str) -> str:
+    """' (did you mean vision.encoder.width?)' when a group of ``obj`` has the field ``path[0]``: the fields
+    of one vision kind live in its block (``vision.width`` of the flat config is ``vision.encoder.width``)."""
+    parts = key.split(".")
+    above = parts[:len(parts) - len(path)]          # the groups already walked to reach ``obj``
+    for f in dataclasses.fields(obj):
+        group = getattr(obj, f.name)
+        if dataclasses.is_dataclass(group) and path[0] in {g.name for g in dataclasses.fields(group)}:
+            return f" (did you mean {'.'.join([*above, f.name, *path])}?)"
+    if isinstance(getattr(type(obj), path[0], None), property):
+        return f" ({path[0]} follows from the other fields)"
+    return ""
+
+
 def _replace_path(obj: Any, path: list[str], text: str, key: str) -> Any:
     names = {f.name for f in dataclasses.fields(obj)}
     if path[0] not in names or path[0] == "name":
         raise ValueError(f"override {key}: {type(obj).__name__} has no settable field {path[0]!r} "
-                         f"(fields: {', '.join(sorted(names - {'name'}))})")
+                         f"(fields: {', '.join(sorted(names - {'name'}))}){_nested_hint(obj, path, key)}")
     current = getattr(obj, path[0])
     if len(path) == 1:
         if dataclasses.is_dataclass(current):
@@ -138,12 +152,25 @@ def file_sha256(path: str | Path) -> str:
     return digest.hexdigest()
 
 
+def _current_form(ident: dict[str, Any]) -> dict[str, Any]:
+    """A recorded identity with its model config as this code writes it: a run recorded before the vision
+    config had one block per kind holds the flat vision dict, which reads back (config_from_dict) as the
+    same config, so the run stays resumable. A config that does not read is left as it is (it differs)."""
+    if "model_config" not in ident:
+        return ident
+    try:
+        model_config = config_to_dict(config_from_dict(ident["model_config"]))
+    except (ValueError, TypeError):
+        return ident
+    return {**ident, "model_config": json.loads(json.dumps(model_config))}
+
+
 def check_or_write_run(run: Path, ident: dict[str, Any], extra: dict[str, Any], write: bool) -> None:
     """First start: record the run (rank 0). Re-run: the recorded identity must match, field by field."""
     path = run / RUN_FILE
     if path.is_file():
         recorded = json.loads(path.read_text())
-        old = recorded.get("identity", {})
+        old = _current_form(recorded.get("identity", {}))
         # JSON turns tuples into lists; compare in JSON form.
         new = json.loads(json.dumps(ident))
         diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
