@@ -14,7 +14,7 @@ Checkpoints written before the blocks hold one flat vision dict with the fields 
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, is_dataclass, replace
 from typing import Any, ClassVar, Mapping
 
 #: kind -> its config block; filled by ``@vision_block``
@@ -30,6 +30,10 @@ def vision_block(kind: str):
         if kind in VISION_BLOCKS:
             raise ValueError(f"vision kind {kind!r} has two config blocks ({VISION_BLOCKS[kind].__name__}, "
                              f"{cls.__name__})")
+        names = {f.name for f in fields(cls)} if is_dataclass(cls) else set()
+        if not issubclass(cls, VisionBlock) or not {"width", getattr(cls, "stride_field", None)} <= names:
+            raise ValueError(f"{cls.__name__} is not a vision block: a VisionBlock dataclass with a width field "
+                             f"and its stride_field among its fields")
         cls.kind = kind
         VISION_BLOCKS[kind] = cls
         return cls

@@ -165,4 +165,7 @@ def test_every_vision_kind_has_its_block_and_its_registered_encoder():
         C.register_vision_encoder(C.ConvConfig)(type("OtherConv", (), {}))
     with pytest.raises(ValueError, match="vision kind 'conv' has two config blocks"):
         vision_block("conv")(ResnetConfig)
+    with pytest.raises(ValueError, match="ResnetConfig is not a vision block"):     # no stride_field
+        vision_block("resnet")(ResnetConfig)
+    assert "resnet" not in C.VISION_BLOCKS
     assert C.VISION_BLOCKS["conv"] is C.ConvConfig
