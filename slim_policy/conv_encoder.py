@@ -109,7 +109,7 @@ class ConvEncoder(nn.Module):
             self.keypoint_proj = nn.Linear(2 * cfg.keypoints, cfg.width)
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
-        """images (B, V, 3, S, S) normalised -> tokens (B, V, P, D): the (S / patch_size)^2 cells, then the
+        """images (B, V, 3, S, S) normalised -> tokens (B, V, P, D): the (S / stride)^2 cells, then the
         keypoint token when ``keypoints > 0`` (P = ``VisionConfig.patches_per_view``)."""
         b, v, c, h, w = images.shape
         s = self.cfg.stride

@@ -1,7 +1,7 @@
 """The vision-encoder seam: the block in ``VisionConfig.encoder`` names the module that turns views into
 dense tokens (its kind's registered encoder), and that module is built from the block alone.
 
-Every kind takes preprocessed views (B, V, 3, S, S) and return (B, V, patches_per_view, width) and have
+Every kind takes preprocessed views (B, V, 3, S, S), returns (B, V, patches_per_view, width) and has
 ``init_weights(generator)``, so the model, the EMA target and the objectives never ask which one they hold.
 """
 from __future__ import annotations
