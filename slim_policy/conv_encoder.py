@@ -91,6 +91,9 @@ class SpatialSoftmaxKeypoints(nn.Module):
 class ConvEncoder(nn.Module):
     def __init__(self, cfg: ConvConfig):        # the block validated the stride and the keypoint stride
         super().__init__()
+        if not isinstance(cfg, ConvConfig):
+            raise TypeError(f"ConvEncoder is built from its block (cfg.vision.encoder, a ConvConfig), "
+                            f"got a {type(cfg).__name__}")
         self.cfg = cfg
         chans = stage_channels(cfg)
         self.stem = nn.Sequential(nn.Conv2d(3, chans[0], 3, stride=2, padding=1, bias=False),

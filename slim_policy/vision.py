@@ -115,6 +115,9 @@ class Block(nn.Module):
 class VisionTransformer(nn.Module):
     def __init__(self, cfg: ViTConfig):
         super().__init__()
+        if not isinstance(cfg, ViTConfig):
+            raise TypeError(f"VisionTransformer is built from its block (cfg.vision.encoder, a ViTConfig), "
+                            f"got a {type(cfg).__name__}")
         self.cfg = cfg
         d = cfg.width
         self.patch_embed = PatchEmbed(cfg.patch_size, d)

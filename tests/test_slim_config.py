@@ -154,6 +154,8 @@ def test_every_vision_kind_has_its_block_and_its_registered_encoder():
         with torch.device("meta"):          # the default blocks' encoders, shapes only
             encoder = encoders.build_vision_encoder(C.VisionConfig(image_size=224, encoder=block()))
         assert block.kind == kind and type(encoder) is C.VISION_ENCODERS[kind] and encoder.cfg == block()
+        with pytest.raises(TypeError, match="is built from its block .*got a VisionConfig"):
+            C.VISION_ENCODERS[kind](C.VisionConfig(image_size=224, encoder=block()))
 
     @dataclasses.dataclass(frozen=True)
     class ResnetConfig(VisionBlock):
