@@ -84,6 +84,26 @@ def _run_average(args: argparse.Namespace) -> int:
     return run(args)
 
 
+def _configure_val_curve(p: argparse.ArgumentParser) -> None:
+    from slim_policy.train.val_curve import add_arguments
+    add_arguments(p)
+
+
+def _run_val_curve(args: argparse.Namespace) -> int:
+    from slim_policy.train.val_curve import run
+    return run(args)
+
+
+def _configure_snapshot(p: argparse.ArgumentParser) -> None:
+    from slim_policy.train.snapshot import add_arguments
+    add_arguments(p)
+
+
+def _run_snapshot(args: argparse.Namespace) -> int:
+    from slim_policy.train.snapshot import run
+    return run(args)
+
+
 def _configure_serve(p: argparse.ArgumentParser) -> None:
     from slim_policy.serve import add_arguments
 
@@ -104,6 +124,10 @@ COMMANDS = {
             _configure_fit, _run_fit),
     "average": ("average the weights of checkpoints of one model (stochastic weight averaging)",
                 _configure_average, _run_average),
+    "val-curve": ("score a training run's checkpoints on the val split: a learning curve with paired intervals",
+                  _configure_val_curve, _run_val_curve),
+    "snapshot": ("copy a run's newest checkpoint (with optimiser state) and curves to a folder to commit; "
+                 "`train --resume-from` resumes from it elsewhere", _configure_snapshot, _run_snapshot),
     "serve": ("serve a checkpoint over websocket (openpi protocol) for `slim-envs eval --policy ws://...`",
               _configure_serve, _run_serve),
 }

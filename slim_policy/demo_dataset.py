@@ -169,7 +169,7 @@ class DemoWindowDataset(Dataset):
             "action_mask": torch.from_numpy(mask),
             "future_clamped": t + h > length - 1,
             "instruction": self.demos[d][3], "task": self.demos[d][4],
-            "file": self.demos[d][0], "demo": d, "t": t,
+            "file": self.demos[d][0], "demo": d, "t": t, "index": index,
         }
         for view in self.views:
             frames = self._cached(d, group, view) if self.frame_size else FrameReader.of(group, view)

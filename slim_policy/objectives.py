@@ -34,6 +34,8 @@ class Batch:
                                                 # (K, B) in Stage 2: K flow samples per observation
     noise: torch.Tensor | None = None           # (B, H, A) pre-drawn eps (else drawn from the generator);
                                                 # (K, B, H, A) with a (K, B) tau
+    latent: torch.Tensor | None = None          # (B, Nc, Dv) view latents computed before (Stage 2 with a frozen
+                                                # encoder: slim_policy.train.latent_cache); images are then unused
 
 
 def flow_matching_loss(model: SlimModel, objective: str, latent: torch.Tensor, batch: Batch,
@@ -112,8 +114,17 @@ def stage1_loss(model: SlimModel, ema: EmaEncoder | None, batch: Batch,
             "fdm_target": target.detach(), "fdm_prediction": prediction.detach()}
 
 
-def stage2_loss(model: SlimModel, batch: Batch, generator: torch.Generator | None) -> dict[str, torch.Tensor]:
-    latent = model.encode_views(batch.images)                                           # (B, Nc, Dv)
+def stage2_loss(model: SlimModel, batch: Batch, generator: torch.Generator | None,
+                frozen_vision: bool = False) -> dict[str, torch.Tensor]:
+    """``frozen_vision``: the encoder is not trained, so its forward runs without autograd (no graph kept,
+    no backward through it). A batch carrying ``latent`` skips the encoder altogether."""
+    if batch.latent is not None:
+        latent = batch.latent                                                           # (B, Nc, Dv)
+    elif frozen_vision:
+        with torch.no_grad():
+            latent = model.encode_views(batch.images)
+    else:
+        latent = model.encode_views(batch.images)
     if batch.tau is not None and batch.tau.dim() == 2:                                  # (K, B) draws
         loss = multi_sample_policy_loss(model, latent, batch)
     else:

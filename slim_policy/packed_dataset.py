@@ -74,7 +74,7 @@ class PackedWindowDataset(Dataset):
                   "actions": torch.from_numpy(np.ascontiguousarray(chunk, np.float32)),
                   "action_mask": torch.from_numpy(mask), "future_clamped": index + h > hi - 1,
                   "instruction": self.instructions[self.demo_instruction[d]], "task": self.tasks[d],
-                  "file": 0, "demo": d, "t": t}
+                  "file": 0, "demo": d, "t": t, "index": index}
         for view in self.views:
             sample[view] = torch.from_numpy(self.frames[view][index])
             if self.future_views:

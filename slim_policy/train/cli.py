@@ -44,12 +44,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "write val_progress.json / val_progress.png in the run directory")
     p.add_argument("--val-trials", type=int, default=1, help="val trials per task at each --val-every (default 1)")
     p.add_argument("--val-tasks", default=None, help="comma-separated tasks for --val-every (default: all)")
+    p.add_argument("--resume-from", default=None, metavar="SNAPSHOT",
+                   help="seed an --out that holds no checkpoint from a committed snapshot (`slim-policy snapshot`), "
+                        "then resume; the demos may sit at another path (same files by name) and --init too "
+                        "(same weights)")
     p.add_argument("--no-ema", action="store_true", help="Stage 1 ablation: FDM target from the online encoder")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config field, e.g. vision.image_size=32, vision.encoder.width=64 (the "
                         "encoder kind's own block) or train.stage1.warmup_steps=10 (repeatable; recorded in the run)")
     p.add_argument("--device", default=None, help="cpu | cuda (default: cuda when available)")
     p.add_argument("--keep", type=int, default=3, help="newest checkpoints to keep (default 3)")
+    p.add_argument("--keep-every", type=int, default=None, metavar="N",
+                   help="also keep every checkpoint at a multiple of N steps (a long run's learning curve)")
     p.add_argument("--threads", type=int, default=None, help="torch intra-op threads (default: torch's)")
     p.add_argument("--no-plots", action="store_true", help="skip loss.png / diagnostics.png")
     p.add_argument("--lang-cache", default=None, help="on-disk language-embedding cache directory")
@@ -60,10 +66,11 @@ def options_from_args(args: argparse.Namespace) -> TrainOptions:
     return TrainOptions(stage=args.stage, config=args.config, data=args.data, out=args.out, init=args.init,
                         steps=args.steps, epochs=args.epochs, batch_size=args.batch_size, seed=args.seed,
                         workers=args.workers, ema=not args.no_ema, overrides=tuple(args.overrides),
-                        device=args.device, keep=args.keep, lang_cache=args.lang_cache,
+                        device=args.device, keep=args.keep, keep_every=args.keep_every, lang_cache=args.lang_cache,
                         language_path=args.language_path, plots=not args.no_plots, frame_cache=args.frame_cache,
                         vision_weights=args.vision_weights, val_every=args.val_every, val_trials=args.val_trials,
-                        val_tasks=tuple(args.val_tasks.split(",")) if args.val_tasks else None)
+                        val_tasks=tuple(args.val_tasks.split(",")) if args.val_tasks else None,
+                        resume_from=args.resume_from)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -47,6 +47,17 @@ class TrainConfig:
                                   # at the model's image size (0 = off; slim_policy.train.augment)
     flow_samples: int = 1         # Stage 2: (tau, eps) draws per observation. K > 1 runs the observation side
                                   # once and the small action stream K times (objectives.multi_sample_policy_loss)
+    color_jitter: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+                                  # photometric augmentation in training: brightness, contrast, saturation, hue
+                                  # (factors drawn in [1-x, 1+x], hue shift in [-x, x] turns; 0 = off;
+                                  # slim_policy.train.augment)
+    freeze_vision: bool = False   # Stage 2: the visual encoder keeps the weights it starts with (Stage 1's):
+                                  # no gradient, no optimiser state, its forward runs without autograd. The
+                                  # paper fine-tunes it at a tenth of the action model's rate; freezing is the
+                                  # limit of that (and the official code's default for DINOv2)
+    latent_draws: int = 0         # Stage 2 with freeze_vision: encode every training window's views once per
+                                  # augmentation draw and keep the latents in RAM (slim_policy.train.latent_cache);
+                                  # epoch e reads draw e % latent_draws. 0 = encode the batch's views every step
 
     def __post_init__(self) -> None:
         if self.precision not in PRECISIONS:
@@ -57,6 +68,14 @@ class TrainConfig:
             raise ValueError("shift_pad must be >= 0")
         if self.flow_samples < 1:
             raise ValueError("flow_samples must be >= 1")
+        if len(self.color_jitter) != 4 or min(self.color_jitter) < 0 or max(self.color_jitter[:3]) >= 1 \
+                or self.color_jitter[3] > 0.5:
+            raise ValueError("color_jitter is (brightness, contrast, saturation, hue), each >= 0, the first "
+                             f"three < 1 and hue <= 0.5; got {self.color_jitter}")
+        if self.latent_draws < 0:
+            raise ValueError("latent_draws must be >= 0")
+        if self.latent_draws and not self.freeze_vision:
+            raise ValueError("latent_draws needs freeze_vision: latents of an encoder that trains go stale")
         if self.batch_size < 1 or self.save_every < 1 or self.diag_every < 1:
             raise ValueError("batch_size, save_every and diag_every must be >= 1")
 
@@ -113,3 +132,14 @@ def get_train_config(name: str) -> TrainConfig:
 
 def train_config_to_dict(config: TrainConfig) -> dict[str, Any]:
     return dataclasses.asdict(config)
+
+
+# Fields added after runs were first recorded, with the value every older run implies. A run's identity
+# leaves them out at that value, so runs recorded before they existed still resume.
+ADDED_LATER: dict[str, Any] = {"color_jitter": (0.0, 0.0, 0.0, 0.0), "freeze_vision": False, "latent_draws": 0}
+
+
+def train_config_identity(config: TrainConfig) -> dict[str, Any]:
+    """The training config as a run's identity records it (``ADDED_LATER`` fields only when set)."""
+    data = train_config_to_dict(config)
+    return {k: v for k, v in data.items() if not (k in ADDED_LATER and v == ADDED_LATER[k])}

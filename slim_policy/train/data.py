@@ -33,6 +33,7 @@ class Collated:
     actions: torch.Tensor           # (B, H, A) normalised
     action_mask: torch.Tensor       # (B, H) bool
     instructions: list[str]
+    indices: torch.Tensor | None = None   # (B,) int64 window indices (the latent cache reads by them)
 
 
 class Collate:
@@ -56,6 +57,7 @@ class Collate:
             actions=torch.from_numpy(np.ascontiguousarray(actions, np.float32)),
             action_mask=torch.stack([s["action_mask"] for s in samples]),
             instructions=[str(s["instruction"]) for s in samples],
+            indices=torch.tensor([int(s["index"]) for s in samples]) if "index" in samples[0] else None,
         )
 
 

@@ -32,7 +32,8 @@ from torch.utils.data import DataLoader
 from tqdm import tqdm
 
 from slim_envs.progress import progress_bar
-from slim_policy.checkpoint import read_config, read_stats, resolve_checkpoint
+from slim_policy.adapter import VIEWS
+from slim_policy.checkpoint import read_config, read_stats, resolve_checkpoint, weights_sha256
 from slim_policy.config import INFERENCE_ONLY_FIELDS, SlimConfig, config_to_dict, same_weights_config
 from slim_policy.ema import EmaEncoder
 from slim_policy.flow import sample_tau
@@ -41,16 +42,18 @@ from slim_policy.model import SlimModel, build_model
 from slim_policy.normalize import NormStats
 from slim_policy.objectives import Batch, stage1_loss, stage2_loss
 from slim_policy.train import ddp
-from slim_policy.train.augment import random_shift, shift_offsets
+from slim_policy.train.augment import jitter_factors, photometric, random_shift, shift_offsets
 from slim_policy.train.config import TrainConfig
 from slim_policy.train.data import (Collate, build_dataset, language_encoder_for, norm_stats_of, seed_worker,
                                     to_batch)
 from slim_policy.train.diagnostics import collapse_diagnostics
+from slim_policy.train.latent_cache import LatentCache
 from slim_policy.train.optim import build_optimizer
 from slim_policy.train.options import TrainOptions, check_or_write_run, frame_cache_on, identity, resolve_configs
 from slim_policy.train.plots import read_metrics, write_plots
 from slim_policy.train.sampler import GlobalBatchSampler, derive_seed
 from slim_policy.train.schedule import set_learning_rates
+from slim_policy.train.snapshot import seed_run
 from slim_policy.train.validation import (evaluate_val, plot_progress, read_progress, truncate_progress,
                                           write_progress)
 from slim_policy.train.state import Position, latest_training_checkpoint, load_training_state, save_training_checkpoint
@@ -64,14 +67,14 @@ StepHook = Callable[[int, dict[str, Any]], None]
 class StageObjective(nn.Module):
     """The stage's loss as a module's forward, so DistributedDataParallel can wrap it."""
 
-    def __init__(self, model: SlimModel, stage: int):
+    def __init__(self, model: SlimModel, stage: int, frozen_vision: bool = False):
         super().__init__()
-        self.model, self.stage = model, stage
+        self.model, self.stage, self.frozen_vision = model, stage, frozen_vision
 
     def forward(self, batch: Batch, ema: EmaEncoder | None) -> dict[str, torch.Tensor]:
         if self.stage == 1:
             return stage1_loss(self.model, ema, batch, None)
-        return stage2_loss(self.model, batch, None)
+        return stage2_loss(self.model, batch, None, self.frozen_vision)
 
 
 def unused_parameters(cfg: SlimConfig, stage: int, flow_samples: int = 1) -> set[str]:
@@ -224,10 +227,13 @@ class _Session:
     pos: Position
     resumed: Path | None
     meta: dict[str, Any]
+    latents: LatentCache | None = None
 
 
 def _prepare(opts: TrainOptions, d: ddp.Dist) -> _Session:
     model_cfg, train_cfg = resolve_configs(opts)
+    if opts.stage == 1 and (train_cfg.freeze_vision or train_cfg.latent_draws):
+        raise ValueError("train.freeze_vision and train.latent_draws apply to Stage 2 (Stage 1 trains the encoder)")
     run = Path(opts.out)
     batch_size = opts.batch_size or train_cfg.batch_size
     if batch_size % d.world:
@@ -240,7 +246,15 @@ def _prepare(opts: TrainOptions, d: ddp.Dist) -> _Session:
     init_dir = check_init(opts.init, model_cfg) if opts.init else None      # before anything is written
     ident = identity(opts, model_cfg, train_cfg, batch_size, total, len(dataset))
     extra = {"batches_per_epoch": per_epoch, "world_size": d.world, "files": [str(f) for f in dataset.files],
-             "init_checkpoint": str(init_dir) if init_dir else None}
+             "init_checkpoint": str(init_dir) if init_dir else None,
+             "init_weights_sha256": weights_sha256(init_dir) if init_dir else None}
+    if opts.resume_from and d.main:
+        if latest_training_checkpoint(run) is None:
+            seeded = seed_run(run, Path(opts.resume_from))
+            tqdm.write(f"{run}: seeded from snapshot {opts.resume_from} ({seeded.name})")
+        else:
+            tqdm.write(f"{run} holds checkpoints already: it resumes from its own, not from {opts.resume_from}")
+    ddp.barrier(d)
     if d.main:
         check_or_write_run(run, ident, extra, write=True)
     ddp.barrier(d)
@@ -255,6 +269,13 @@ def _prepare(opts: TrainOptions, d: ddp.Dist) -> _Session:
     if init_dir is not None and resumed is None:     # on a resume the checkpoint holds the weights
         load_init(model, init_dir)
     frozen = freeze_unused(model, opts.stage, train_cfg.draws_per_observation(opts.stage))
+    frozen_vision = opts.stage == 2 and train_cfg.freeze_vision
+    if frozen_vision:
+        for name, p in model.vision.named_parameters():
+            if p.requires_grad:
+                p.requires_grad_(False)
+                frozen.append(f"vision.{name}")
+        frozen.sort()
     ema = EmaEncoder(model.vision, model_cfg.ema_momentum) if opts.stage == 1 and opts.ema else None
     optimizer = build_optimizer(model, train_cfg)
     pos = load_training_state(resumed, model, optimizer, ema) if resumed is not None else Position()
@@ -263,13 +284,16 @@ def _prepare(opts: TrainOptions, d: ddp.Dist) -> _Session:
         truncate_progress(run, pos.step)
     encoder = language_encoder_for(dataset, model_cfg, opts.data, opts.language_path)
     language = LanguageCache(encoder, model_cfg.language.max_tokens, cache_dir=opts.lang_cache)
-    objective = StageObjective(model, opts.stage)
+    objective = StageObjective(model, opts.stage, frozen_vision)
     net = (DistributedDataParallel(objective, device_ids=[d.device.index] if d.device.type == "cuda" else None)
            if d.enabled else objective)
     meta = {"stage": opts.stage, "run": str(run), "train_config": train_cfg.name,
             "init": str(init_dir) if init_dir else None, "ema": ema is not None, "frozen": frozen}
+    latents = (LatentCache(dataset, model.encode_views, VIEWS, model_cfg.vision.image_size, train_cfg.latent_draws,
+                           opts.seed, train_cfg.shift_pad, train_cfg.color_jitter, quiet=not d.main)
+               if opts.stage == 2 and train_cfg.latent_draws else None)
     return _Session(opts, d, model_cfg, train_cfg, run, dataset, batch_size, per_epoch, total, stats, model, ema,
-                    optimizer, net, language, pos, resumed, meta)
+                    optimizer, net, language, pos, resumed, meta, latents)
 
 
 def _loader(s: _Session) -> DataLoader:
@@ -289,9 +313,16 @@ def _step(s: _Session, collated, params: list[torch.Tensor], amp, stop: threadin
     tau, noise = flow_draws(cfg, s.opts.seed, s.pos.step, s.batch_size, d.rank * local, (d.rank + 1) * local,
                             tcfg.draws_per_observation(s.opts.stage))
     batch = to_batch(collated, s.language, cfg.vision.image_size, d.device, s.opts.stage, tau, noise)
-    if tcfg.shift_pad:
-        batch = _augment(batch, tcfg.shift_pad, s.opts.seed, s.pos.step, s.batch_size, d.rank * local,
-                         (d.rank + 1) * local)
+    if s.latents is not None:       # augmented inside the cache, once per draw
+        latent = s.latents.latents(s.pos.epoch % tcfg.latent_draws, collated.indices)
+        batch = dataclasses.replace(batch, latent=latent.to(d.device))
+    else:
+        if tcfg.shift_pad:
+            batch = _augment(batch, tcfg.shift_pad, s.opts.seed, s.pos.step, s.batch_size, d.rank * local,
+                             (d.rank + 1) * local)
+        if any(tcfg.color_jitter):
+            batch = _jitter(batch, tcfg.color_jitter, s.opts.seed, s.pos.step, s.batch_size, d.rank * local,
+                            (d.rank + 1) * local)
     with amp:
         out = s.net(batch, s.ema)
     s.optimizer.zero_grad(set_to_none=True)
@@ -339,6 +370,17 @@ def _augment(batch: Batch, pad: int, seed: int, step: int, global_batch: int, lo
                                future_images=random_shift(future, offsets, pad) if future is not None else None)
 
 
+def _jitter(batch: Batch, jitter: tuple[float, float, float, float], seed: int, step: int, global_batch: int,
+            lo: int, hi: int) -> Batch:
+    """Photometric jitter of this rank's samples lo..hi, drawn like the shifts: for the global batch, from
+    (seed, step), then sliced. The views at t and t+H of a sample get the same factors."""
+    g = torch.Generator().manual_seed(derive_seed(seed, "color", step))
+    factors = jitter_factors(global_batch, batch.images.shape[1], jitter, g)[lo:hi]      # (b, V, 4)
+    future = batch.future_images
+    return dataclasses.replace(batch, images=photometric(batch.images, factors),
+                               future_images=photometric(future, factors) if future is not None else None)
+
+
 def _train(opts: TrainOptions, d: ddp.Dist, stop: threading.Event, on_step: StepHook | None) -> dict[str, Any]:
     s = _prepare(opts, d)
     metrics_path = s.run / METRICS
@@ -364,7 +406,7 @@ def _train(opts: TrainOptions, d: ddp.Dist, stop: threading.Event, on_step: Step
                 if s.pos.step % s.train_cfg.save_every == 0 or last:
                     if d.main:
                         saved = save_training_checkpoint(s.run, s.model, s.stats, s.optimizer, s.pos, s.ema, s.meta,
-                                                         opts.keep)
+                                                         opts.keep, opts.keep_every)
                         if opts.plots and (last or time.perf_counter() - plotted > PLOT_EVERY_S):
                             write_plots(s.run, read_metrics(metrics_path))
                             plotted = time.perf_counter()

@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from slim_policy.config import SlimConfig, config_from_dict, config_to_dict, get_config
-from slim_policy.train.config import TrainConfig, get_train_config, train_config_to_dict
+from slim_policy.train.config import TrainConfig, get_train_config, train_config_identity
 
 RUN_FILE = "run.json"
 RUN_FORMAT = "slim-train-run/1"
@@ -37,6 +37,7 @@ class TrainOptions:
     overrides: tuple[str, ...] = ()
     device: str | None = None         # cpu | cuda (default: cuda when available)
     keep: int = 3                     # checkpoints kept (newest)
+    keep_every: int | None = None     # ... and every checkpoint at a multiple of this many steps
     lang_cache: str | None = None     # on-disk language-embedding cache dir
     language_path: str | None = None  # local T5-small dir for the paper preset
     plots: bool = True                # write loss.png / diagnostics.png (at the end and every few minutes)
@@ -46,6 +47,7 @@ class TrainOptions:
     val_every: int | None = None      # evaluate on the val split every this many steps (and at the end)
     val_trials: int = 1               # val trials per task (nominal condition)
     val_tasks: tuple[str, ...] | None = None   # default: every task of the protocol
+    resume_from: str | None = None    # a snapshot (slim_policy.train.snapshot) that seeds an --out without checkpoints
 
     def __post_init__(self) -> None:
         if self.stage not in (1, 2):
@@ -58,6 +60,8 @@ class TrainOptions:
             raise ValueError("--no-ema applies to Stage 1 only (Stage 2 has no EMA target)")
         if self.vision_weights and self.init:
             raise ValueError("give --vision-weights or --init, not both (--init already holds an encoder)")
+        if self.keep_every is not None and self.keep_every < 1:
+            raise ValueError("--keep-every must be >= 1")
         if (self.val_every is not None and self.val_every < 1) or self.val_trials < 1:
             raise ValueError("--val-every and --val-trials must be >= 1")
 
@@ -135,7 +139,7 @@ def identity(opts: TrainOptions, model_cfg: SlimConfig, train_cfg: TrainConfig, 
                  "no_ema" if opts.stage == 1 and not opts.ema else None),
              "ema": opts.stage == 1 and opts.ema, "seed": opts.seed, "batch_size": batch_size,
              "total_steps": total_steps, "model_config": config_to_dict(model_cfg),
-             "train_config": train_config_to_dict(train_cfg)}
+             "train_config": train_config_identity(train_cfg)}
     if frame_cache_on(opts, train_cfg):
         ident["frame_cache"] = True
     if opts.vision_weights:           # recorded only when given, like the frame cache
@@ -165,6 +169,19 @@ def _current_form(ident: dict[str, Any]) -> dict[str, Any]:
     return {**ident, "model_config": json.loads(json.dumps(model_config))}
 
 
+def _moved_but_same(key: str, recorded: dict[str, Any], extra: dict[str, Any]) -> bool:
+    """Whether identity field ``key`` differs only by path: the run resumes on another machine (or from a
+    snapshot, slim_policy.train.snapshot) with the same demo files by name, or an --init whose weights have
+    the recorded sha256. The window count, which must match too, is an identity field of its own."""
+    if key == "data":
+        names = [Path(f).name for f in recorded.get("files", [])]
+        return bool(names) and names == [Path(f).name for f in extra.get("files", [])]
+    if key == "init":
+        digest = recorded.get("init_weights_sha256")
+        return digest is not None and digest == extra.get("init_weights_sha256")
+    return False
+
+
 def check_or_write_run(run: Path, ident: dict[str, Any], extra: dict[str, Any], write: bool) -> None:
     """First start: record the run (rank 0). Re-run: the recorded identity must match, field by field."""
     path = run / RUN_FILE
@@ -173,7 +190,8 @@ def check_or_write_run(run: Path, ident: dict[str, Any], extra: dict[str, Any], 
         old = _current_form(recorded.get("identity", {}))
         # JSON turns tuples into lists; compare in JSON form.
         new = json.loads(json.dumps(ident))
-        diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
+        diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k)
+                      and not _moved_but_same(k, recorded, extra))
         if diff:
             raise ValueError(f"{run} holds a different run (differs in: {', '.join(diff)}); resume it with "
                              f"the same command or choose another --out")

@@ -86,8 +86,9 @@ def _restore_rng(tensors: dict[str, torch.Tensor]) -> None:
 
 def save_training_checkpoint(run: Path, model: SlimModel, stats: NormStats, optimizer: torch.optim.Optimizer,
                              position: Position, ema: EmaEncoder | None, meta: dict[str, Any],
-                             keep: int) -> Path:
-    """Write checkpoint ``step_<position.step>`` atomically, then drop all but the newest ``keep``."""
+                             keep: int, keep_every: int | None = None) -> Path:
+    """Write checkpoint ``step_<position.step>`` atomically, then drop all but the newest ``keep`` and,
+    with ``keep_every`` N, those at multiples of N (a long run's learning curve keeps its points)."""
     name = checkpoint_name(position.step)
     partial = run / PARTIAL / name
     shutil.rmtree(partial, ignore_errors=True)
@@ -106,13 +107,15 @@ def save_training_checkpoint(run: Path, model: SlimModel, stats: NormStats, opti
     if final.exists():
         shutil.rmtree(final)
     os.replace(partial, final)
-    _prune(run / CHECKPOINTS_DIR, keep)
+    _prune(run / CHECKPOINTS_DIR, keep, keep_every)
     return final
 
 
-def _prune(directory: Path, keep: int) -> None:
+def _prune(directory: Path, keep: int, keep_every: int | None = None) -> None:
     steps = sorted((int(m.group(1)), p) for p in directory.iterdir() if (m := _NAME.match(p.name)) and p.is_dir())
-    for _, path in steps[:-keep] if keep > 0 else []:
+    for step, path in steps[:-keep] if keep > 0 else []:
+        if keep_every and step % keep_every == 0:
+            continue
         shutil.rmtree(path)
 
 
