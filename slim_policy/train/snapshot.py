@@ -14,26 +14,18 @@ count, which stays in the identity) and an --init whose weights have the recorde
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import shutil
 from pathlib import Path
 
 from slim_policy.checkpoint import CHECKPOINTS_DIR
+from slim_policy.train.options import file_sha256
 from slim_policy.train.state import latest_training_checkpoint
 
 FORMAT = "slim-train-snapshot/1"
 SNAPSHOT_JSON = "SNAPSHOT.json"
 RUN_FILES = ("run.json", "norm_stats.json", "metrics.jsonl", "val_curve.json", "val_curve.png",
              "val_progress.json", "loss.png")
-
-
-def _sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def snapshot(run: Path, to: Path) -> dict:
@@ -63,7 +55,7 @@ def snapshot(run: Path, to: Path) -> dict:
             target.unlink()
         item.rename(target)
     staged.rmdir()
-    files = {str(p.relative_to(to)): _sha256(p) for p in sorted(to.rglob("*"))
+    files = {str(p.relative_to(to)): file_sha256(p) for p in sorted(to.rglob("*"))
              if p.is_file() and p.name not in (SNAPSHOT_JSON, "README.md")}
     step = int(checkpoint.name.split("_", 1)[1])
     record = {"format": FORMAT, "step": step, "checkpoint": f"{CHECKPOINTS_DIR}/{checkpoint.name}",
@@ -84,7 +76,7 @@ def seed_run(out: Path, source: Path) -> Path:
         path = source / rel
         if not path.is_file():
             raise FileNotFoundError(f"snapshot {source} lacks {rel}")
-        if _sha256(path) != digest:
+        if file_sha256(path) != digest:
             raise ValueError(f"snapshot {source}: {rel} does not match its recorded sha256 (changed or damaged)")
     if out.exists() and any(out.iterdir()):
         raise ValueError(f"--resume-from seeds an empty --out; {out} is not empty (re-run without --resume-from "
