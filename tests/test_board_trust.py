@@ -198,3 +198,10 @@ def test_a_results_file_that_was_given_privileged_facts_is_marked_whatever_it_de
     assert done.returncode == 0, done.stderr[-2000:]
     assert "(privileged observations)" in done.stdout
     assert _show(_db(tmp_path))["shown_apart"][0]["uses_privileged"] is True
+
+
+def test_verify_references_names_the_folders_it_knows_when_given_another():
+    refused = run_cli("leaderboard", "verify", "--references", "not-a-reference")
+    assert refused.returncode == 2
+    assert "no reference folder named not-a-reference; the references are" in refused.stderr
+    assert "noop" in refused.stderr

@@ -141,12 +141,17 @@ def cmd_ood(args) -> int:
 def cmd_verify(args) -> int:
     from slim_envs.leaderboard.verify import DIVERGED, verify_entry   # local: sqlalchemy only for board commands
     if args.references:
-        if args.ids:
-            raise ValueError("give entry ids or --references, not both")
         from slim_envs.leaderboard.references import (  # local: sqlalchemy only for board commands
             VERIFICATION_NAME, reference_dirs, verify_reference)
+        folders = reference_dirs()
+        if args.ids:                     # with --references, the names are reference folders
+            unknown = sorted(set(args.ids) - {f.name for f in folders})
+            if unknown:
+                raise ValueError(f"no reference folder named {', '.join(unknown)}; the references are "
+                                 f"{', '.join(f.name for f in folders)}")
+            folders = [f for f in folders if f.name in args.ids]
         worst = 0
-        for folder in reference_dirs():
+        for folder in folders:
             report = verify_reference(folder, workers=args.workers, show_progress=not args.quiet)
             print(report.text() + f"\n  recorded in {folder / VERIFICATION_NAME}")
             worst = max(worst, int(report.verdict == DIVERGED))
@@ -278,7 +283,8 @@ def add_leaderboard_parser(subparsers) -> None:
     s.add_argument("--workers", type=_workers, default=1,
                    help="processes replaying episodes in parallel (default 1; verdicts do not depend on it)")
     s.add_argument("--references", action="store_true",
-                   help="replay leaderboard/submissions/*/ and write each folder's verification.json")
+                   help="replay leaderboard/submissions/*/ (or only the folders named as IDs) and write each "
+                        "folder's verification.json")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=cmd_verify)
 
