@@ -49,9 +49,11 @@ def expert_actions(task: str, condition: str, trial: int) -> np.ndarray:
 
 def assert_same_actions(entry: str, task: str, condition: str, trial: int) -> None:
     got, want = expert_actions(task, condition, trial), committed_actions(entry, task, condition, trial)
-    assert got.dtype == want.dtype and np.array_equal(got, want), (
-        f"{entry} {task}/{condition}/{trial}: {len(got)} actions now, {len(want)} committed"
-        + (f", first difference at step {int(np.argmax(np.any(got != want, axis=1)))}" if got.shape == want.shape else ""))
+    where = f"{entry} {task}/{condition}/{trial}"
+    assert got.shape == want.shape, f"{where}: {got.shape} actions now, {want.shape} committed"
+    differs = np.flatnonzero(np.any(got != want, axis=1))
+    assert got.dtype == want.dtype and differs.size == 0 and np.array_equal(got, want), (
+        f"{where}: {differs.size} of {len(want)} actions differ, the first at step {differs[:1]}")
 
 
 @pytest.mark.parametrize("task", protocol.TASKS)
