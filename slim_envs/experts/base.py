@@ -1,20 +1,21 @@
-"""Building blocks of the scripted experts: a waypoint follower over the 7-D action interface.
+"""The scripted experts' interpreter: one loop that plays a plan table over the 7-D action interface.
 
 An expert is a policy: it reads only the observation's documented ``privileged`` dict (the true
-``proprio`` among it) and returns chunks of actions. Its plan is a list of phases; each phase has a target pose and a
-gripper command, and ends when a condition on the observation holds (or after a step budget). Seeded
-noise perturbs the waypoints and the actions so demonstrations differ.
+``proprio`` among it) and returns chunks of actions. Its plan is data: tables of phases
+(``slim_envs.experts.phases``: each row a target pose, a gripper command, an exit test, a step budget and
+a speed), bound at the first observation of an episode to that episode's seeded draws. ``act`` steps the
+commanded pose toward the present phase's target until its exit test holds, then moves to the next row.
+Seeded noise perturbs the waypoints (the draws) and the actions so demonstrations differ.
 """
 from __future__ import annotations
 
 import math
-
-import dataclasses
 from typing import Callable
 
 import mujoco
 import numpy as np
 
+from slim_envs.experts.phases import Now, Phase, Pose, Round
 from slim_envs.numerics import norm, quat_axis  # noqa: F401 - re-exported
 from slim_envs.policies.base import Policy
 from slim_envs.robot.controller import ControllerConfig, quat_from_axis_angle, rotation_error
@@ -55,34 +56,8 @@ def _rotate(rotvec: np.ndarray, quat: np.ndarray) -> np.ndarray:
     return out
 
 
-def at_height(target_fn: Callable, z: float) -> Callable:
-    """A target at the same xy and orientation as ``target_fn``'s, at height ``z``."""
-    def target(obs):
-        point, quat = target_fn(obs)
-        return np.array([point[0], point[1], z]), quat
-    return target
-
-
-def raised(target_fn: Callable, dz: float) -> Callable:
-    """``target_fn``'s target moved ``dz`` up."""
-    def target(obs):
-        point, quat = target_fn(obs)
-        return point + np.array([0.0, 0.0, dz]), quat
-    return target
-
-
-@dataclasses.dataclass
-class Phase:
-    name: str
-    target: Callable[[dict], tuple[np.ndarray, np.ndarray]]   # obs -> (tcp position, tcp quaternion)
-    gripper: float
-    done: Callable[[dict, "ScriptedExpert"], bool]           # obs, expert -> finished?
-    max_steps: int = 200
-    speed: float = 1.0                                        # fraction of the maximum step
-
-
 class ScriptedExpert(Policy):
-    """Runs a list of phases built at the first observation of an episode."""
+    """Plays the rounds ``plan`` returns at the first observation of an episode, phase after phase."""
 
     uses_privileged = True
     pos_tolerance = 0.006
@@ -114,10 +89,15 @@ class ScriptedExpert(Policy):
         self.memory = {}
         self._command = None
 
-    def plan(self, obs: dict) -> list[Phase]:
+    def plan(self, obs: dict) -> list[Round]:
+        """The episode's plan tables bound to its values; every seeded draw is made here (or by a target
+        the first time it is asked for), in a fixed order, so an episode's actions follow from its seed."""
         raise NotImplementedError
 
-    # ------------------------------------------------------------------ helpers for plans
+    def bind(self, obs: dict) -> list[Phase]:
+        return [phase for rnd in self.plan(obs) for phase in rnd.phases()]
+
+    # ------------------------------------------------------------------ what targets and exit tests read
     def hold(self, obs: dict, key: str, fn: Callable):
         """Freeze a target the first time it is asked for (so a moving object cannot drag it)."""
         if key not in self.memory:
@@ -134,13 +114,14 @@ class ScriptedExpert(Policy):
     def gripper_closure(obs: dict) -> float:
         return float(obs["privileged"]["proprio"][7])
 
-    def at_target(self, obs: dict, phase: Phase, pos_tol: float | None = None) -> bool:
+    def near(self, obs: dict, pose: Pose, pos_tol: float | None = None) -> bool:
+        """The tool is at ``pose``: within ``pos_tol`` (default ``pos_tolerance``) and ``rot_tolerance``."""
         pos, quat = self.tcp(obs)
-        tpos, tquat = phase.target(obs)
+        tpos, tquat = pose
         return (norm(tpos - pos) < (pos_tol or self.pos_tolerance)
                 and norm(rotation_error(tquat, quat)) < self.rot_tolerance)
 
-    def gripper_settled(self, obs: dict, min_steps: int = 6, tol: float = 0.004) -> bool:
+    def closure_settled(self, obs: dict, min_steps: int, tol: float = 0.004) -> bool:
         """Closing has stopped: the closure changed less than ``tol`` over the last 3 steps."""
         history = self.memory.setdefault("closure_history", [])
         history.append(self.gripper_closure(obs))
@@ -152,10 +133,11 @@ class ScriptedExpert(Policy):
     # ------------------------------------------------------------------ the policy
     def act(self, observation: dict) -> np.ndarray:
         if not self.phases:
-            self.phases = self.plan(observation)
+            self.phases = self.bind(observation)
         while self.phase_index < len(self.phases):
             phase = self.phases[self.phase_index]
-            if self.phase_steps >= phase.max_steps or phase.done(observation, self):
+            now = Now(self, observation, phase)
+            if self.phase_steps >= phase.max_steps or phase.until(now):
                 self.phase_index += 1
                 self.phase_steps = 0
                 self.memory.pop("closure_history", None)
@@ -168,7 +150,7 @@ class ScriptedExpert(Policy):
         if self._command is None:
             self._command = (pos.copy(), quat.copy())
         cmd_pos, cmd_quat = self._command
-        tpos, tquat = phase.target(observation)
+        tpos, tquat = now.target()
         # Step the commanded pose toward the phase target at the phase's speed, never leading the measured
         # pose by more than the controller allows (so the controller never clips it and our copy of its
         # target stays exact).

@@ -10,14 +10,17 @@ stack_order (indices into ("red", "green", "blue"), bottom block first).
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import mujoco
 import numpy as np
 
 from slim_envs.numerics import norm
-from slim_envs.experts.base import (
-    CLOSE, OPEN, Phase, ScriptedExpert, at_height, down_quat_with_yaw, quat_axis, wrap_half_turn,
+from slim_envs.experts.base import CLOSE, OPEN, ScriptedExpert, down_quat_with_yaw, quat_axis, wrap_half_turn
+from slim_envs.experts.phases import (
+    Now, Phase, Pose, Round, at_height, at_target, closure_below, drawn, gripper_settled, held, steady, tcp,
+    tcp_above,
 )
 from slim_envs.registry import register_expert
 
@@ -79,135 +82,140 @@ def _rotate_vec(quat: np.ndarray, vec: np.ndarray) -> np.ndarray:
     return out
 
 
+@dataclasses.dataclass(frozen=True)
+class Draws:
+    """One pick-and-place round's blocks and values, drawn when the episode is planned, in this order."""
+    block: str                # the block picked
+    base: str                 # the block it is put on
+    size: float               # the blocks' edge length
+    grasp_jitter: np.ndarray
+    place_jitter: np.ndarray
+    approach_z: float
+
+
+def grasp_yaw(now: Now, block: str) -> float:
+    """Tool yaw that closes across two opposite faces of ``block``. Of the two face pairs, take the one whose
+    closing axis points most across the direction to the nearest other block: the open fingers splay far
+    out along the closing axis and would knock that block (or the stack) over. Each choice turns the hand
+    the shorter way (a pinch is symmetric under a half turn)."""
+    p = now.priv
+    pos = np.asarray(p[f"{block}_pos"], float)
+    tcp_yaw = yaw_of(now.tcp()[1])
+    face_yaw = yaw_of(p[f"{block}_quat"])
+    others = [np.asarray(p[f"{c}_pos"], float) for c in COLORS if c != block]
+    nearest = min(others, key=lambda q: norm(q[:2] - pos[:2]))
+    towards = math.atan2(nearest[1] - pos[1], nearest[0] - pos[0])
+    candidates = [tcp_yaw + wrap_half_turn(face_yaw + k * np.pi / 2 - tcp_yaw) for k in (0, 1)]
+    return min(candidates, key=lambda yaw: abs(math.cos(yaw - towards)))
+
+
+def grasp_pose(now: Now) -> Pose:
+    """Pinching the block's lower half across two faces (frozen when first asked)."""
+    def compute(n: Now) -> Pose:
+        v = n.values
+        pos = np.asarray(n.priv[f"{v.block}_pos"], float)
+        quat = down_quat_with_yaw(grasp_yaw(n, v.block))
+        point = pos + v.grasp_jitter - PINCH_OFFSET * quat_axis(quat, 1) + np.array([0.0, 0.0, GRASP_DZ])
+        return point, quat
+    return now.hold("grasp", compute)
+
+
+def grip(now: Now) -> tuple[np.ndarray, float]:
+    """The held block's offset and yaw in the tool frame, measured once when the carry starts (the grasp
+    has settled by then)."""
+    def compute(n: Now) -> tuple[np.ndarray, float]:
+        block = n.values.block
+        tcp_pos, tcp_quat = n.tcp()
+        offset = np.asarray(n.priv[f"{block}_pos"], float) - tcp_pos
+        neg = np.empty(4)
+        mujoco.mju_negQuat(neg, tcp_quat)
+        yaw_in_tool = wrap_quarter_turn(yaw_of(n.priv[f"{block}_quat"]) - yaw_of(tcp_quat))
+        return _rotate_vec(neg, offset), yaw_in_tool
+    return now.hold("grip", compute)
+
+
+def placement(now: Now) -> Pose:
+    """Where the held block's centre goes (over the base's centre, frozen when first asked) and the tool
+    orientation that turns the block to the base's yaw (modulo a quarter turn)."""
+    def compute(n: Now) -> Pose:
+        _, yaw_in_tool = grip(n)
+        base = n.values.base
+        base_pos = np.asarray(n.priv[f"{base}_pos"], float)
+        tcp_yaw = yaw_of(n.tcp()[1])
+        turn = wrap_quarter_turn(yaw_of(n.priv[f"{base}_quat"]) - tcp_yaw - yaw_in_tool)
+        return base_pos + n.values.place_jitter, down_quat_with_yaw(tcp_yaw + turn)
+    return now.hold("placement", compute)
+
+
+def carry_pose(now: Now) -> Pose:
+    """Over the base at carry height, from the grip measured in the tool frame (the hand turns on the way,
+    which moves the block around the tool centre)."""
+    offset_local, _ = grip(now)
+    spot, quat = placement(now)
+    point = spot - _rotate_vec(quat, offset_local)
+    return np.array([point[0], point[1], CARRY_Z]), quat
+
+
+def pre_place_pose(now: Now) -> Pose:
+    """Over the base with the held block PRE_PLACE_GAP above it, from the grip measured in the carry."""
+    offset_local, _ = grip(now)
+    spot, quat = placement(now)
+    return spot + np.array([0.0, 0.0, now.values.size + PRE_PLACE_GAP]) - _rotate_vec(quat, offset_local), quat
+
+
+def place_pose(now: Now) -> Pose:
+    """The final descent by PRE_PLACE_GAP - PLACE_GAP, from the block's offset measured again when it starts
+    (the arm is still there, so this also takes out any slip of the grip in the carry)."""
+    block = now.values.block
+    offset = now.hold("final_grip", lambda n: np.asarray(n.priv[f"{block}_pos"], float) - n.tcp()[0])
+    spot, quat = placement(now)
+    return spot + np.array([0.0, 0.0, now.values.size + PLACE_GAP]) - offset, quat
+
+
+def seated(now: Now) -> bool:
+    """Over the spot, and the block sits on the base or the tool is at the release pose."""
+    p, v = now.priv, now.values
+    error = place_pose(now)[0] - now.tcp()[0]
+    on_base = float(p[f"{v.block}_pos"][2] - p[f"{v.base}_pos"][2]) < v.size + SEATED_GAP
+    return norm(error[:2]) < PLACE_TOL and (on_base or abs(error[2]) < PLACE_TOL)
+
+
+GRASPED = held("closed", tcp)
+RELEASED = held("released", tcp)
+
+OVER_BLOCK = at_height(grasp_pose, drawn("approach_z"))
+LIFTED = tcp_above(CARRY_Z - HEIGHT_TOL)
+STEADY_OVER_BASE = steady("over_base", at_target(PLACE_TOL), STEADY_STEPS)
+STEADY_SEATED = steady("seated", seated, STEADY_STEPS)
+
+PICK_AND_PLACE = (
+    #     name        target                        gripper   exit test                            steps speed
+    Phase("approach", OVER_BLOCK,                   PRESHAPE, at_target(APPROACH_TOL),             120),
+    Phase("descend",  grasp_pose,                   PRESHAPE, at_target(GRASP_TOL),                60,  DESCEND_SPEED),
+    Phase("preclose", GRASPED,                      PRECLOSE, gripper_settled(PRECLOSE_MIN_STEPS), 20),
+    Phase("close",    GRASPED,                      CLOSE,    gripper_settled(CLOSE_MIN_STEPS),    40),
+    Phase("lift",     at_height(GRASPED, CARRY_Z),  CLOSE,    LIFTED,                              80,  LIFT_SPEED),
+    Phase("carry",    carry_pose,                   CLOSE,    at_target(APPROACH_TOL),             150, CARRY_SPEED),
+    Phase("lower",    pre_place_pose,               CLOSE,    STEADY_OVER_BASE,                    80,  LOWER_SPEED),
+    Phase("place",    place_pose,                   CLOSE,    STEADY_SEATED,                       60,  PLACE_SPEED),
+    Phase("release",  RELEASED,                     OPEN,     closure_below(RELEASED_CLOSURE),     20),
+    Phase("retreat",  at_height(RELEASED, CARRY_Z), OPEN,     LIFTED,                              60,  RETREAT_SPEED),
+)
+
+
 @register_expert("block_stack")
 class BlockStackExpert(ScriptedExpert):
     task_id = "block_stack"
 
-    def plan(self, obs: dict) -> list[Phase]:
+    def plan(self, obs: dict) -> list[Round]:
+        """One round per block put on the stack, bottom first; each freezes its targets under its own keys."""
         p = obs["privileged"]
         order = [COLORS[int(i)] for i in p["stack_order"]]
         size = float(p["block_size"][0])
-        phases: list[Phase] = []
-        for lower, upper in zip(order[:-1], order[1:]):
-            phases += self._pick_and_place(upper, lower, size)
-        return phases
-
-    def _grasp_yaw(self, obs: dict, block: str) -> float:
-        """Tool yaw that closes across two opposite faces of ``block``. Of the two face pairs, take the one
-        whose closing axis points most across the direction to the nearest other block: the open fingers
-        splay far out along the closing axis and would knock that block (or the stack) over. Each choice
-        turns the hand the shorter way (a pinch is symmetric under a half turn)."""
-        p = obs["privileged"]
-        pos = np.asarray(p[f"{block}_pos"], float)
-        tcp_yaw = yaw_of(self.tcp(obs)[1])
-        face_yaw = yaw_of(p[f"{block}_quat"])
-        others = [np.asarray(p[f"{c}_pos"], float) for c in COLORS if c != block]
-        nearest = min(others, key=lambda q: norm(q[:2] - pos[:2]))
-        towards = math.atan2(nearest[1] - pos[1], nearest[0] - pos[0])
-        candidates = [tcp_yaw + wrap_half_turn(face_yaw + k * np.pi / 2 - tcp_yaw) for k in (0, 1)]
-        return min(candidates, key=lambda yaw: abs(math.cos(yaw - towards)))
-
-    def _pick_and_place(self, block: str, base: str, size: float) -> list[Phase]:
-        """Phases that pick ``block`` and put it on ``base``; targets are frozen under keys of this round."""
-        tag = f"{block}_on_{base}"
-        grasp_jitter = self.jitter(GRASP_JITTER) * np.array([1, 1, 0])
-        place_jitter = self.jitter(PLACE_JITTER) * np.array([1, 1, 0])
-        approach_z = APPROACH_Z + self.rng.uniform(-APPROACH_Z_JITTER, APPROACH_Z_JITTER)
-
-        def hold(o, key, fn):
-            return self.hold(o, f"{tag}/{key}", fn)
-
-        def grasp_pose(o):
-            def compute(oo):
-                pos = np.asarray(oo["privileged"][f"{block}_pos"], float)
-                quat = down_quat_with_yaw(self._grasp_yaw(oo, block))
-                point = pos + grasp_jitter - PINCH_OFFSET * quat_axis(quat, 1) + np.array([0.0, 0.0, GRASP_DZ])
-                return point, quat
-            return hold(o, "grasp", compute)
-
-
-        def grip(o):
-            """The held block's offset and yaw in the tool frame, measured once when the carry starts (the
-            grasp has settled by then)."""
-            def compute(oo):
-                tcp_pos, tcp_quat = self.tcp(oo)
-                offset = np.asarray(oo["privileged"][f"{block}_pos"], float) - tcp_pos
-                neg = np.empty(4)
-                mujoco.mju_negQuat(neg, tcp_quat)
-                yaw_in_tool = wrap_quarter_turn(yaw_of(oo["privileged"][f"{block}_quat"]) - yaw_of(tcp_quat))
-                return _rotate_vec(neg, offset), yaw_in_tool
-            return hold(o, "grip", compute)
-
-        def placement(o):
-            """Where the held block's centre goes (over the base's centre, frozen when first asked) and the
-            tool orientation that turns the block to the base's yaw (modulo a quarter turn)."""
-            def compute(oo):
-                _, yaw_in_tool = grip(oo)
-                base_pos = np.asarray(oo["privileged"][f"{base}_pos"], float)
-                tcp_yaw = yaw_of(self.tcp(oo)[1])
-                turn = wrap_quarter_turn(yaw_of(oo["privileged"][f"{base}_quat"]) - tcp_yaw - yaw_in_tool)
-                return base_pos + place_jitter, down_quat_with_yaw(tcp_yaw + turn)
-            return hold(o, "placement", compute)
-
-        def carry(o):
-            """Over the base at carry height, from the grip measured in the tool frame (the hand turns on
-            the way, which moves the block around the tool centre)."""
-            offset_local, _ = grip(o)
-            spot, quat = placement(o)
-            point = spot - _rotate_vec(quat, offset_local)
-            return np.array([point[0], point[1], CARRY_Z]), quat
-
-        def pre_place(o):
-            """Over the base with the held block PRE_PLACE_GAP above it, from the grip measured in the carry."""
-            offset_local, _ = grip(o)
-            spot, quat = placement(o)
-            return spot + np.array([0.0, 0.0, size + PRE_PLACE_GAP]) - _rotate_vec(quat, offset_local), quat
-
-        def place(o):
-            """The final descent by PRE_PLACE_GAP - PLACE_GAP, from the block's offset measured again when it
-            starts (the arm is still there, so this also takes out any slip of the grip in the carry)."""
-            offset = hold(o, "final_grip",
-                          lambda oo: np.asarray(oo["privileged"][f"{block}_pos"], float) - self.tcp(oo)[0])
-            spot, quat = placement(o)
-            return spot + np.array([0.0, 0.0, size + PLACE_GAP]) - offset, quat
-
-        def reached(target, tol):
-            return lambda o, e: e.at_target(o, Phase("", target, 0.0, None), tol)
-
-        def steady(key, condition):
-            """Done once ``condition(o)`` has held for STEADY_STEPS steps in a row."""
-            def done(o, e):
-                key_ = f"{tag}/{key}"
-                self.memory[key_] = self.memory.get(key_, 0) + 1 if condition(o) else 0
-                return self.memory[key_] >= STEADY_STEPS
-            return done
-
-        def seated(o):
-            """Over the spot, and the block sits on the base or the tool is at the release pose."""
-            p = o["privileged"]
-            error = place(o)[0] - self.tcp(o)[0]
-            on_base = float(p[f"{block}_pos"][2] - p[f"{base}_pos"][2]) < size + SEATED_GAP
-            return norm(error[:2]) < PLACE_TOL and (on_base or abs(error[2]) < PLACE_TOL)
-
-        grasped = lambda o: hold(o, "closed", self.tcp)
-        released = lambda o: hold(o, "released", self.tcp)
-        over_base = lambda o: self.at_target(o, Phase("", pre_place, 0.0, None), PLACE_TOL)
-        return [
-            Phase(f"approach_{block}", at_height(grasp_pose, approach_z), PRESHAPE,
-                  reached(at_height(grasp_pose, approach_z), APPROACH_TOL), max_steps=120),
-            Phase(f"descend_{block}", grasp_pose, PRESHAPE, reached(grasp_pose, GRASP_TOL),
-                  max_steps=60, speed=DESCEND_SPEED),
-            Phase(f"preclose_{block}", grasped, PRECLOSE,
-                  lambda o, e: e.gripper_settled(o, min_steps=PRECLOSE_MIN_STEPS), max_steps=20),
-            Phase(f"close_{block}", grasped, CLOSE, lambda o, e: e.gripper_settled(o, min_steps=CLOSE_MIN_STEPS),
-                  max_steps=40),
-            Phase(f"lift_{block}", at_height(grasped, CARRY_Z), CLOSE, lambda o, e: e.tcp(o)[0][2] > CARRY_Z - HEIGHT_TOL,
-                  max_steps=80, speed=LIFT_SPEED),
-            Phase(f"carry_{block}", carry, CLOSE, reached(carry, APPROACH_TOL), max_steps=150, speed=CARRY_SPEED),
-            Phase(f"lower_{block}", pre_place, CLOSE, steady("over_base", over_base), max_steps=80, speed=LOWER_SPEED),
-            Phase(f"place_{block}", place, CLOSE, steady("seated", seated), max_steps=60, speed=PLACE_SPEED),
-            Phase(f"release_{block}", released, OPEN, lambda o, e: e.gripper_closure(o) < RELEASED_CLOSURE,
-                  max_steps=20),
-            Phase(f"retreat_{block}", at_height(released, CARRY_Z), OPEN,
-                  lambda o, e: e.tcp(o)[0][2] > CARRY_Z - HEIGHT_TOL, max_steps=60, speed=RETREAT_SPEED),
-        ]
+        return [Round(PICK_AND_PLACE, Draws(
+            block=upper, base=lower, size=size,
+            grasp_jitter=self.jitter(GRASP_JITTER) * np.array([1, 1, 0]),
+            place_jitter=self.jitter(PLACE_JITTER) * np.array([1, 1, 0]),
+            approach_z=APPROACH_Z + self.rng.uniform(-APPROACH_Z_JITTER, APPROACH_Z_JITTER)),
+            label=upper, memo=f"{upper}_on_{lower}/")
+            for lower, upper in zip(order[:-1], order[1:])]

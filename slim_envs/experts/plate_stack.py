@@ -16,15 +16,17 @@ from what it sees (at most ``MAX_REPLANS`` times).
 """
 from __future__ import annotations
 
-import math
-
+import dataclasses
 import itertools
+import math
 
 import numpy as np
 
 from slim_envs.numerics import norm
-from slim_envs.experts.base import (
-    CLOSE, OPEN, Phase, ScriptedExpert, at_height, down_quat_with_yaw, quat_axis, wrap_half_turn,
+from slim_envs.experts.base import CLOSE, OPEN, ScriptedExpert, down_quat_with_yaw, quat_axis, wrap_half_turn
+from slim_envs.experts.phases import (
+    Now, Phase, Pose, Round, after_steps, at_height, at_target, both, closure_below, drawn, gripper_settled, held,
+    tcp, tcp_above,
 )
 from slim_envs.registry import register_expert
 
@@ -55,6 +57,11 @@ DROP_JITTER = 0.002       # m, seeded noise on where the plate is released over 
 YAW_JITTER = 0.15         # rad, seeded noise on the grasp yaw
 APPROACH_Z_JITTER = 0.01  # m
 HOLDING = ("lift", "carry", "hover", "lower")   # steps of a transfer during which the plate is in the hand
+APPROACH_TOL = 0.012      # m, how close the approach over a plate must get
+CARRY_TOL = 0.015         # m, ... and the carry over the stack
+HEIGHT_TOL = 0.02         # m, the retreat and the back-off end this close below CARRY_Z
+LIFT_HEIGHT_TOL = 0.015   # m, ... and the lift
+OPEN_CLOSURE = 0.1        # the hand is fully open
 
 
 def _xy(obs: dict, plate: str) -> np.ndarray:
@@ -86,6 +93,108 @@ def tallest_stack(obs: dict) -> list[str]:
     return best
 
 
+@dataclasses.dataclass(frozen=True)
+class Draws:
+    """One transfer's plates and values, drawn when it is planned (in the order ``PlateStackExpert._transfer``
+    draws them)."""
+    plate: str                # the plate carried
+    below: str                # the top of the stack by then
+    grasp_jitter: np.ndarray
+    drop_jitter: np.ndarray
+    approach_z: float
+    quat: np.ndarray          # the tool's orientation for the whole transfer
+
+
+def grasp_pose(now: Now) -> Pose:
+    """Tool down over the plate's centre, GRASP_Z above its bottom, the pinch point on the centre."""
+    v = now.values
+    centre = np.asarray(now.priv[f"{v.plate}_pos"], float) + v.grasp_jitter
+    point = centre - PINCH_OFFSET * quat_axis(v.quat, 1)   # the pinch point on the plate's centre
+    return np.array([point[0], point[1], centre[2] + GRASP_Z]), v.quat
+
+
+def _stack_xy(now: Now) -> np.ndarray:
+    return _xy(now.obs, now.values.below) + now.values.drop_jitter
+
+
+def over_stack(height):
+    """Closed loop on the carried plate: move the tool by the plate's horizontal error to the stack (the
+    plate sways a few mm in the grasp, so a frozen tool-to-plate offset is not enough), at ``height(now)``."""
+    def target(now: Now) -> Pose:
+        point = now.tcp()[0][:2] + ALIGN_GAIN * (_stack_xy(now) - _xy(now.obs, now.values.plate))
+        return np.array([point[0], point[1], height(now)]), now.values.quat
+    return target
+
+
+def carry_height(now: Now) -> float:
+    return CARRY_Z
+
+
+def nested_z(now: Now) -> float:
+    """Tool height that puts the carried plate's bottom at its nested height on the stack."""
+    plate = now.values.plate
+    tcp_above_plate = now.hold("tcp_above_plate", lambda n: n.tcp()[0][2] - _z(n.obs, plate))
+    return _z(now.obs, now.values.below) + float(now.priv["plate_nest_offset"][0]) + tcp_above_plate
+
+
+def above_nested(gap: float):
+    """The tool height that puts the carried plate's bottom ``gap`` above its nested height."""
+    return lambda now: nested_z(now) + gap
+
+
+def aligned(now: Now) -> bool:
+    """The carried plate is on the stack's axis and the tool at the phase's height."""
+    return (norm(_stack_xy(now) - _xy(now.obs, now.values.plate)) < ALIGN_TOLERANCE
+            and abs(now.tcp()[0][2] - now.target()[0][2]) < ALIGN_HEIGHT_TOLERANCE)
+
+
+def checked(now: Now) -> bool:
+    """Exit test of a transfer's last phase (always true): flag a plate that did not end up nested."""
+    if not nested_on(now.obs, now.values.plate, now.values.below):
+        now.expert.failed = True
+    return True
+
+
+def straight_up(now: Now) -> Pose:
+    """From where the tool is, straight up to at least CARRY_Z."""
+    pos, quat = now.tcp()
+    return np.array([pos[0], pos[1], max(pos[2], CARRY_Z)]), quat
+
+
+def replanned(now: Now) -> bool:
+    """Exit test of the one-step "replan" phase (always true): append a fresh plan from the observation."""
+    expert = now.expert
+    expert.phases = expert.phases + expert.bind(now.obs)
+    return True
+
+
+GRASPED = held("grasp", grasp_pose)
+RELEASED = held("release", tcp)
+
+OVER_PLATE = at_height(grasp_pose, drawn("approach_z"))
+OPENED = both(closure_below(OPEN_CLOSURE), after_steps(SETTLE_STEPS))   # and the plate has had time to drop in
+CLEARED = tcp_above(CARRY_Z - HEIGHT_TOL)
+
+TRANSFER = (
+    #     name        target                               gripper exit test                             steps speed
+    Phase("approach", OVER_PLATE,                          OPEN,  at_target(APPROACH_TOL),              120),
+    Phase("descend",  grasp_pose,                          OPEN,  at_target(),                          60,  DESCEND_SPEED),
+    Phase("close",    GRASPED,                             CLOSE, gripper_settled(CLOSE_MIN_STEPS),     40),
+    Phase("lift",     at_height(GRASPED, CARRY_Z),         CLOSE, tcp_above(CARRY_Z - LIFT_HEIGHT_TOL), 80,  LIFT_SPEED),
+    Phase("carry",    over_stack(carry_height),            CLOSE, at_target(CARRY_TOL),                 150, CARRY_SPEED),
+    Phase("hover",    over_stack(above_nested(HOVER_GAP)), CLOSE, aligned,                              60,  LOWER_SPEED),
+    Phase("lower",    over_stack(above_nested(DROP_GAP)),  CLOSE, aligned,                              40,  LOWER_SPEED),
+    Phase("release",  RELEASED,                            OPEN,  OPENED,                               30),
+    Phase("retreat",  at_height(RELEASED, CARRY_Z),        OPEN,  CLEARED,                              40),
+    Phase("check",    RELEASED,                            OPEN,  checked,                              1),
+)
+
+BACK_OFF = (   # after a failure: open the hand, rise clear, and plan again from what is on the table
+    Phase("back_off", held("back_off", straight_up), OPEN, CLEARED,   40),
+    Phase("replan",   tcp,                           OPEN, replanned, 1),
+)
+
+
 @register_expert("plate_stack")
 class PlateStackExpert(ScriptedExpert):
     task_id = "plate_stack"
@@ -93,10 +202,10 @@ class PlateStackExpert(ScriptedExpert):
     def reset(self, instruction: str, seed: int | None = None) -> None:
         super().reset(instruction, seed)
         self.replans = 0
-        self._failed = False
+        self.failed = False
 
     # ------------------------------------------------------------------ planning
-    def plan(self, obs: dict) -> list[Phase]:
+    def plan(self, obs: dict) -> list[Round]:
         _, tcp_quat = self.tcp(obs)
         tcp_yaw = float(math.atan2(*quat_axis(tcp_quat, 0)[1::-1]))
         stack = tallest_stack(obs)
@@ -104,17 +213,15 @@ class PlateStackExpert(ScriptedExpert):
             stack = [min(PLATES, key=lambda n: sum(norm(_xy(obs, n) - _xy(obs, m)) for m in PLATES))]
         loose = sorted((n for n in PLATES if n not in stack),
                        key=lambda n: norm(_xy(obs, n) - _xy(obs, stack[0])))
-        phases: list[Phase] = []
+        rounds: list[Round] = []
         top = stack[-1]
         for plate in loose:
-            phases += self._transfer(obs, plate, top, tcp_yaw)
+            rounds.append(self._transfer(obs, plate, top, tcp_yaw))
             top = plate
-        return phases
+        return rounds
 
-    def _transfer(self, obs: dict, plate: str, below: str, tcp_yaw: float) -> list[Phase]:
-        """Phases that carry ``plate`` from where it lies onto ``below`` (the top of the stack by then)."""
-        key = f"{plate}:"
-        memo = f"{self.replans}:{plate}:"
+    def _transfer(self, obs: dict, plate: str, below: str, tcp_yaw: float) -> Round:
+        """The round that carries ``plate`` from where it lies onto ``below`` (the top of the stack by then)."""
         grasp_jitter = self.jitter(GRASP_JITTER) * np.array([1, 1, 0])
         drop_jitter = self.jitter(DROP_JITTER, 2)
         approach_z = APPROACH_Z + self.rng.uniform(-APPROACH_Z_JITTER, APPROACH_Z_JITTER)
@@ -124,92 +231,19 @@ class PlateStackExpert(ScriptedExpert):
         away = _xy(obs, nearest) - _xy(obs, plate)
         want = float(math.atan2(away[1], away[0])) + np.pi / 2 + self.rng.uniform(-YAW_JITTER, YAW_JITTER)
         quat = down_quat_with_yaw(tcp_yaw + wrap_half_turn(want - tcp_yaw))
-
-        def hold(o, name, fn):
-            return self.hold(o, memo + name, fn)
-
-        def grasp_pose(o):
-            centre = np.asarray(o["privileged"][f"{plate}_pos"], float) + grasp_jitter
-            point = centre - PINCH_OFFSET * quat_axis(quat, 1)   # the pinch point on the plate's centre
-            return np.array([point[0], point[1], centre[2] + GRASP_Z]), quat
-
-
-        def stack_xy(o) -> np.ndarray:
-            return _xy(o, below) + drop_jitter
-
-        def over_stack(z_of):
-            """Closed loop on the carried plate: move the tool by the plate's horizontal error to the stack
-            (the plate sways a few mm in the grasp, so a frozen tool-to-plate offset is not enough)."""
-            def target(o):
-                point = self.tcp(o)[0][:2] + ALIGN_GAIN * (stack_xy(o) - _xy(o, plate))
-                return np.array([point[0], point[1], z_of(o)]), quat
-            return target
-
-        def nested_z(o) -> float:
-            """Tool height that puts the carried plate's bottom at its nested height on the stack."""
-            tcp_above_plate = hold(o, "tcp_above_plate", lambda oo: self.tcp(oo)[0][2] - _z(oo, plate))
-            return _z(o, below) + float(o["privileged"]["plate_nest_offset"][0]) + tcp_above_plate
-
-        def aligned(o, e) -> bool:
-            return (norm(stack_xy(o) - _xy(o, plate)) < ALIGN_TOLERANCE
-                    and abs(e.tcp(o)[0][2] - e.phases[e.phase_index].target(o)[0][2]) < ALIGN_HEIGHT_TOLERANCE)
-
-        def reached(tol):
-            return lambda o, e: e.at_target(o, e.phases[e.phase_index], tol)
-
-        grasped = lambda o: hold(o, "grasp", grasp_pose)
-        released = lambda o: hold(o, "release", self.tcp)
-        return [
-            Phase(key + "approach", at_height(grasp_pose, approach_z), OPEN, reached(0.012), max_steps=120),
-            Phase(key + "descend", grasp_pose, OPEN, reached(None), max_steps=60, speed=DESCEND_SPEED),
-            Phase(key + "close", grasped, CLOSE, lambda o, e: e.gripper_settled(o, min_steps=CLOSE_MIN_STEPS),
-                  max_steps=40),
-            Phase(key + "lift", at_height(grasped, CARRY_Z), CLOSE, lambda o, e: e.tcp(o)[0][2] > CARRY_Z - 0.015,
-                  max_steps=80, speed=LIFT_SPEED),
-            Phase(key + "carry", over_stack(lambda o: CARRY_Z), CLOSE, reached(0.015), max_steps=150,
-                  speed=CARRY_SPEED),
-            Phase(key + "hover", over_stack(lambda o: nested_z(o) + HOVER_GAP), CLOSE, aligned, max_steps=60,
-                  speed=LOWER_SPEED),
-            Phase(key + "lower", over_stack(lambda o: nested_z(o) + DROP_GAP), CLOSE, aligned, max_steps=40,
-                  speed=LOWER_SPEED),
-            Phase(key + "release", released, OPEN,
-                  lambda o, e: e.gripper_closure(o) < 0.1 and e.phase_steps >= SETTLE_STEPS, max_steps=30),
-            Phase(key + "retreat", at_height(released, CARRY_Z), OPEN, lambda o, e: e.tcp(o)[0][2] > CARRY_Z - 0.02,
-                  max_steps=40),
-            Phase(key + "check", released, OPEN, lambda o, e: e._check(o, plate, below), max_steps=1),
-        ]
-
-    def _back_off(self) -> list[Phase]:
-        """Open the hand and rise straight up from wherever it is."""
-        def up(o):
-            key = f"{self.replans}:back_off"
-            if key not in self.memory:
-                pos, quat = self.tcp(o)
-                self.memory[key] = (np.array([pos[0], pos[1], max(pos[2], CARRY_Z)]), quat)
-            return self.memory[key]
-        return [Phase("back_off", up, OPEN, lambda o, e: e.tcp(o)[0][2] > CARRY_Z - 0.02, max_steps=40)]
+        return Round(TRANSFER, Draws(plate, below, grasp_jitter, drop_jitter, approach_z, quat),
+                     label=plate, memo=f"{self.replans}:{plate}:")
 
     # ------------------------------------------------------------------ watching for failures
-    def _check(self, obs: dict, plate: str, below: str) -> bool:
-        """Done-condition of a transfer's last phase: flag a plate that did not end up nested."""
-        if not nested_on(obs, plate, below):
-            self._failed = True
-        return True
-
     def act(self, observation: dict) -> np.ndarray:
         step = self.phase_name.split(":")[-1]
         if step in HOLDING and self.gripper_closure(observation) > LOST_CLOSURE:
-            self._failed = True   # the fingers closed on nothing: the plate was dropped
-        if self._failed and self.replans < MAX_REPLANS:
+            self.failed = True   # the fingers closed on nothing: the plate was dropped
+        if self.failed and self.replans < MAX_REPLANS:
             # Back off, then plan again from what is on the table once the hand is clear.
             self.replans += 1
-            self.phases = self._back_off() + [Phase("replan", self.tcp, OPEN, lambda o, e: e._replan(o), max_steps=1)]
+            self.phases = Round(BACK_OFF, None, memo=f"{self.replans}:").phases()
             self.phase_index = 0
             self.phase_steps = 0
-        self._failed = False
+        self.failed = False
         return super().act(observation)
-
-    def _replan(self, obs: dict) -> bool:
-        """Done-condition of the one-step "replan" phase: append a fresh plan from the observation."""
-        self.phases = self.phases + self.plan(obs)
-        return True

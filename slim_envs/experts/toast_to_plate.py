@@ -7,14 +7,17 @@ toast_lowest_z, toaster_pos, toaster_top_z, plate_pos, plate_height.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import mujoco
 import numpy as np
 
 from slim_envs.numerics import dot, norm
-from slim_envs.experts.base import (
-    CLOSE, OPEN, Phase, ScriptedExpert, down_quat_with_yaw, quat_axis, raised, wrap_half_turn,
+from slim_envs.experts.base import CLOSE, OPEN, ScriptedExpert, down_quat_with_yaw, quat_axis, wrap_half_turn
+from slim_envs.experts.phases import (
+    Now, Phase, Pose, Round, after_steps, at_height, at_target, both, closure_below, gripper_settled, held, raised,
+    tcp,
 )
 from slim_envs.robot.controller import rotation_error
 from slim_envs.registry import register_expert
@@ -45,6 +48,12 @@ CARRY_SPEED = 0.5
 LOWER_SPEED = 0.4
 GRASP_JITTER = (0.008, 0.003)   # m, seeded noise on the grasp point: along the slice's width, depth
 DROP_JITTER = 0.006       # m, seeded noise on where the slice is let go over the plate
+DESCEND_SPEED = 0.5
+WITHDRAW_SPEED = 0.5
+APPROACH_TOL = 0.012      # m, how close the waypoints over the toaster and the plate must get
+DROP_TOL = 0.008          # m, ... and the pose the slice is let go from
+WITHDRAW_TOL = 0.015
+RETREAT_TOL = 0.02
 
 
 def _quat_from_axes(x: np.ndarray, z: np.ndarray) -> np.ndarray:
@@ -55,107 +64,123 @@ def _quat_from_axes(x: np.ndarray, z: np.ndarray) -> np.ndarray:
     return quat
 
 
+
+
+@dataclasses.dataclass(frozen=True)
+class Draws:
+    """One episode's values, drawn (or read) at its first observation in this order."""
+    tcp_yaw: float            # the tool's yaw at the start: every turn of the wrist is the shorter one from it
+    grasp_jitter: np.ndarray  # along the slice's width, depth (scaled by GRASP_JITTER)
+    drop_jitter: np.ndarray
+    plate_xy: np.ndarray
+    toaster_xy: np.ndarray
+
+
+def grasp_pose(now: Now) -> Pose:
+    """Pinching the crust across the slice's thickness, GRASP_DEPTH below its top (frozen when first asked)."""
+    def pose(n: Now) -> Pose:
+        p, tcp_yaw, grasp_jitter = n.priv, n.values.tcp_yaw, n.values.grasp_jitter
+        axes = [quat_axis(p["toast_quat"], i) for i in range(3)]
+        want = math.atan2(axes[1][1], axes[1][0])          # close across the slice's thickness
+        quat = down_quat_with_yaw(tcp_yaw + wrap_half_turn(want - tcp_yaw))
+        top = np.asarray(p["toast_pos"], float) + 0.5 * float(p["toast_height"][0]) * axes[2]
+        point = top + grasp_jitter[0] * axes[0] - (GRASP_DEPTH + grasp_jitter[1]) * axes[2]
+        return point - PINCH_OFFSET * quat_axis(quat, 1), quat
+    return now.hold("grasp", pose)
+
+
+def toast_out(now: Now) -> bool:
+    """The slice's bottom is CLEAR_DZ above the toaster's top."""
+    p = now.priv
+    return float(p["toast_lowest_z"][0]) > float(p["toaster_top_z"][0]) + CLEAR_DZ
+
+
+def place_quat(now: Now) -> np.ndarray:
+    """Along the tangent of the circle round the robot's base (pointing outward folds the elbow onto its
+    limit, inward reaches past the plate), toward the toaster's side so the wrist, behind the hand, stays
+    clear of the toaster; thumb up or down, whichever is the smaller turn of the wrist."""
+    def choose(n: Now) -> np.ndarray:
+        plate_xy, toaster_xy = n.values.plate_xy, n.values.toaster_xy
+        radial = np.append(plate_xy / norm(plate_xy), 0.0)
+        tangent = np.array([-radial[1], radial[0], 0.0])
+        if dot(tangent[:2], toaster_xy - plate_xy) < 0:
+            tangent = -tangent
+        down = np.array([0.0, 0.0, -1.0])
+        z = math.cos(TILT) * tangent + math.sin(TILT) * down
+        x_up = math.sin(TILT) * tangent - math.cos(TILT) * down
+        quat_now = n.tcp()[1]
+        options = [_quat_from_axes(sign * x_up, z) for sign in (1.0, -1.0)]
+        return min(options, key=lambda q: norm(rotation_error(q, quat_now)))
+    return now.hold("place_quat", choose)
+
+
+def _tcp_from_toast(now: Now) -> np.ndarray:
+    return now.tcp()[0] - np.asarray(now.priv["toast_pos"], float)
+
+
+def _toast_goal(now: Now, quat: np.ndarray) -> np.ndarray:
+    return (np.asarray(now.priv["plate_pos"], float) + now.values.drop_jitter
+            + PLACE_OFFSET * quat_axis(quat, 2) * np.array([1, 1, 0]))
+
+
+def carry_pose(now: Now) -> Pose:
+    """Over the plate at CARRY_Z; the slice's offset from the tool centre changes while the wrist turns, so
+    it is measured live."""
+    quat = place_quat(now)
+    point = _toast_goal(now, quat) + _tcp_from_toast(now)
+    return np.array([point[0], point[1], CARRY_Z]), quat
+
+
+def drop_pose(now: Now) -> Pose:
+    """Down until the slice's lowest point is DROP_GAP above the plate rim (frozen when first asked)."""
+    def pose(n: Now) -> Pose:
+        p = n.priv
+        quat = place_quat(n)
+        point = _toast_goal(n, quat) + _tcp_from_toast(n)
+        rim = float(p["plate_pos"][2]) + float(p["plate_height"][0])
+        z = n.tcp()[0][2] - (float(p["toast_lowest_z"][0]) - rim - DROP_GAP)
+        return np.array([point[0], point[1], z]), quat
+    return now.hold("drop", pose)
+
+
+RELEASED = held("release", tcp)
+
+
+def withdrawn(now: Now) -> Pose:
+    """Slide the loosened fingers out from under the slice's edge, horizontally back along the tool's
+    direction, before rising: lifting (straight up or along the tilted tool axis) would hook the lower
+    fingers under the slice and flip it off the plate."""
+    point, quat = RELEASED(now)
+    back = quat_axis(quat, 2) * np.array([1.0, 1.0, 0.0])
+    return point - WITHDRAW * back / norm(back), quat
+
+
+LET_GO = both(closure_below(RELEASE_CLOSURE), after_steps(RELEASE_MIN_STEPS))
+
+PLAN = (
+    #     name        target                           gripper       exit test                         steps speed
+    Phase("approach", raised(grasp_pose, APPROACH_DZ), OPEN,         at_target(APPROACH_TOL),          120),
+    Phase("descend",  grasp_pose,                      OPEN,         at_target(),                      60,  DESCEND_SPEED),
+    Phase("close",    grasp_pose,                      CLOSE,        gripper_settled(CLOSE_MIN_STEPS), 40),
+    Phase("pull",     at_height(grasp_pose, CARRY_Z),  CLOSE,        toast_out,                        100, PULL_SPEED),
+    Phase("carry",    carry_pose,                      CLOSE,        at_target(APPROACH_TOL),          150, CARRY_SPEED),
+    Phase("lower",    drop_pose,                       CLOSE,        at_target(DROP_TOL),              60,  LOWER_SPEED),
+    Phase("release",  RELEASED,                        RELEASE_GRIP, LET_GO,                           20),
+    Phase("withdraw", withdrawn,                       RELEASE_GRIP, at_target(WITHDRAW_TOL),          40,  WITHDRAW_SPEED),
+    Phase("retreat",  raised(withdrawn, RETREAT_DZ),   OPEN,         at_target(RETREAT_TOL),           40),
+)
+
+
 @register_expert("toast_to_plate")
 class ToastToPlateExpert(ScriptedExpert):
     task_id = "toast_to_plate"
 
-    def plan(self, obs: dict) -> list[Phase]:
+    def plan(self, obs: dict) -> list[Round]:
         _, tcp_quat = self.tcp(obs)
-        tcp_yaw = math.atan2(*quat_axis(tcp_quat, 0)[1::-1])
-        grasp_jitter = self.jitter(1.0, 2) * np.asarray(GRASP_JITTER)
-        drop_jitter = self.jitter(DROP_JITTER) * np.array([1, 1, 0])
-        priv0 = obs["privileged"]
-        plate_xy = np.asarray(priv0["plate_pos"], float)[:2]
-        toaster_xy = np.asarray(priv0["toaster_pos"], float)[:2]
-
-        hold = self.hold
-
-        def grasp_pose(o):
-            def pose(oo):
-                p = oo["privileged"]
-                axes = [quat_axis(p["toast_quat"], i) for i in range(3)]
-                want = math.atan2(axes[1][1], axes[1][0])          # close across the slice's thickness
-                quat = down_quat_with_yaw(tcp_yaw + wrap_half_turn(want - tcp_yaw))
-                top = np.asarray(p["toast_pos"], float) + 0.5 * float(p["toast_height"][0]) * axes[2]
-                point = top + grasp_jitter[0] * axes[0] - (GRASP_DEPTH + grasp_jitter[1]) * axes[2]
-                return point - PINCH_OFFSET * quat_axis(quat, 1), quat
-            return hold(o, "grasp", pose)
-
-
-        def pull_pose(o):
-            point, quat = grasp_pose(o)
-            return np.array([point[0], point[1], CARRY_Z]), quat
-
-        def toast_out(o, e):
-            p = o["privileged"]
-            return float(p["toast_lowest_z"][0]) > float(p["toaster_top_z"][0]) + CLEAR_DZ
-
-        def place_quat(o):
-            # Along the tangent of the circle round the robot's base (pointing outward folds the elbow onto its
-            # limit, inward reaches past the plate), toward the toaster's side so the wrist, behind the hand,
-            # stays clear of the toaster; thumb up or down, whichever is the smaller turn of the wrist.
-            def choose(oo):
-                radial = np.append(plate_xy / norm(plate_xy), 0.0)
-                tangent = np.array([-radial[1], radial[0], 0.0])
-                if dot(tangent[:2], toaster_xy - plate_xy) < 0:
-                    tangent = -tangent
-                down = np.array([0.0, 0.0, -1.0])
-                z = math.cos(TILT) * tangent + math.sin(TILT) * down
-                x_up = math.sin(TILT) * tangent - math.cos(TILT) * down
-                quat_now = self.tcp(oo)[1]
-                options = [_quat_from_axes(sign * x_up, z) for sign in (1.0, -1.0)]
-                return min(options, key=lambda q: norm(rotation_error(q, quat_now)))
-            return hold(o, "place_quat", choose)
-
-        def tcp_from_toast(o):
-            return self.tcp(o)[0] - np.asarray(o["privileged"]["toast_pos"], float)
-
-        def toast_goal(o, quat):
-            return (np.asarray(o["privileged"]["plate_pos"], float) + drop_jitter
-                    + PLACE_OFFSET * quat_axis(quat, 2) * np.array([1, 1, 0]))
-
-        def carry_pose(o):
-            # The slice's offset from the tool centre changes while the wrist turns: measured live.
-            quat = place_quat(o)
-            point = toast_goal(o, quat) + tcp_from_toast(o)
-            return np.array([point[0], point[1], CARRY_Z]), quat
-
-        def drop_pose(o):
-            def pose(oo):
-                p = oo["privileged"]
-                quat = place_quat(oo)
-                point = toast_goal(oo, quat) + tcp_from_toast(oo)
-                rim = float(p["plate_pos"][2]) + float(p["plate_height"][0])
-                z = self.tcp(oo)[0][2] - (float(p["toast_lowest_z"][0]) - rim - DROP_GAP)
-                return np.array([point[0], point[1], z]), quat
-            return hold(o, "drop", pose)
-
-        released = lambda o: hold(o, "release", self.tcp)
-
-        def withdrawn(o):
-            # Slide the loosened fingers out from under the slice's edge, horizontally back along the tool's
-            # direction, before rising: lifting (straight up or along the tilted tool axis) would hook the
-            # lower fingers under the slice and flip it off the plate.
-            point, quat = released(o)
-            back = quat_axis(quat, 2) * np.array([1.0, 1.0, 0.0])
-            return point - WITHDRAW * back / norm(back), quat
-
-        return [
-            Phase("approach", raised(grasp_pose, APPROACH_DZ), OPEN,
-                  lambda o, e: e.at_target(o, e.phases[0], 0.012), max_steps=120),
-            Phase("descend", grasp_pose, OPEN, lambda o, e: e.at_target(o, e.phases[1]), max_steps=60, speed=0.5),
-            Phase("close", grasp_pose, CLOSE, lambda o, e: e.gripper_settled(o, min_steps=CLOSE_MIN_STEPS),
-                  max_steps=40),
-            Phase("pull", pull_pose, CLOSE, toast_out, max_steps=100, speed=PULL_SPEED),
-            Phase("carry", carry_pose, CLOSE, lambda o, e: e.at_target(o, e.phases[4], 0.012),
-                  max_steps=150, speed=CARRY_SPEED),
-            Phase("lower", drop_pose, CLOSE, lambda o, e: e.at_target(o, e.phases[5], 0.008), max_steps=60,
-                  speed=LOWER_SPEED),
-            Phase("release", released, RELEASE_GRIP,
-                  lambda o, e: e.gripper_closure(o) < RELEASE_CLOSURE and e.phase_steps >= RELEASE_MIN_STEPS,
-                  max_steps=20),
-            Phase("withdraw", withdrawn, RELEASE_GRIP, lambda o, e: e.at_target(o, e.phases[7], 0.015),
-                  max_steps=40, speed=0.5),
-            Phase("retreat", raised(withdrawn, RETREAT_DZ), OPEN, lambda o, e: e.at_target(o, e.phases[8], 0.02),
-                  max_steps=40),
-        ]
+        priv = obs["privileged"]
+        return [Round(PLAN, Draws(
+            tcp_yaw=math.atan2(*quat_axis(tcp_quat, 0)[1::-1]),
+            grasp_jitter=self.jitter(1.0, 2) * np.asarray(GRASP_JITTER),
+            drop_jitter=self.jitter(DROP_JITTER) * np.array([1, 1, 0]),
+            plate_xy=np.asarray(priv["plate_pos"], float)[:2],
+            toaster_xy=np.asarray(priv["toaster_pos"], float)[:2]))]
