@@ -1,5 +1,6 @@
 """Scripted experts, one file per task (``slim_envs/experts/<task>.py``, registered there with
-``@register_expert(task)``), behind one policy that dispatches on the task."""
+``@register_expert(task)``), behind one policy that dispatches on the task. Each writes its plan as a table
+of phases (``phases.py``) that one loop plays (``base.py``)."""
 from __future__ import annotations
 
 import numpy as np
