@@ -187,3 +187,9 @@ class SharedText(Sequence):
 @_shared_memory.read_from_shared_memory.register(InstructionSpace)
 def _read_instructions(space: InstructionSpace, shared_memory, n: int = 1) -> SharedText:
     return SharedText(space, shared_memory, n)
+
+
+# ``import slim_envs.gym_env`` before Gymnasium was loaded: the ids are registered now that this module is whole.
+from slim_envs import gym_ids as _gym_ids  # noqa: E402
+
+_gym_ids.finish_pending()

@@ -134,7 +134,7 @@ def test_a_partial_results_file_is_judged_on_its_own_tasks_horizons(tmp_path, tm
         in done.stderr
 
 
-@pytest.mark.parametrize("order", ["slim_envs, gymnasium", "gymnasium, slim_envs"])
+@pytest.mark.parametrize("order", ["slim_envs, gymnasium", "gymnasium, slim_envs", "slim_envs.gym_env, gymnasium"])
 def test_gymnasium_ids_exist_after_import(order):
     from slim_envs.protocol import PROTOCOL_VERSION
     v = f"v{PROTOCOL_VERSION}"   # the README's ids: SlimBench/<task>-<condition>-v<protocol version>
@@ -144,8 +144,8 @@ def test_gymnasium_ids_exist_after_import(order):
             f"envs = gymnasium.make_vec('SlimBench/carrot_in_bowl-nominal-{v}', num_envs=1, vectorization_mode='sync')\n"
             "obs, info = envs.reset(seed=0)\n"
             "print(obs['workspace_rgb'].shape)\n")
-    done = subprocess.run([sys.executable, "-c", code], cwd=REPO, env=env(), capture_output=True, text=True,
-                          timeout=300)
+    done = subprocess.run([sys.executable, "-W", "error::RuntimeWarning", "-c", code], cwd=REPO, env=env(),
+                          capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
     assert done.stdout.split() == ["300", f"SlimBench/wipe_board-distractor-{v}", "(1,", "224,", "224,", "3)"]
 

@@ -1,6 +1,7 @@
 """`slim-envs leaderboard rescore` through the real command line, on a small real entry: three episodes of
-the committed slim-cpu-kp-swa entry as it was recorded under protocol 2, replayed under the current
-detectors, stored beside nothing, verified, and shown with their failure labels."""
+the slim-cpu-kp-swa entry as it was recorded under protocol 2 (its results and action logs kept in
+tests/fixtures/rescore-v2-swa, since the committed entry has been re-run under protocol 3), replayed under
+the current detectors, stored beside nothing, verified, and shown with their failure labels."""
 from __future__ import annotations
 
 import json
@@ -12,14 +13,13 @@ import pytest
 from slim_envs import protocol
 from tests.helpers.cli import REPO, run_cli
 
-SOURCE = REPO / "leaderboard" / "submissions" / "slim-cpu-kp-swa"
+SOURCE = REPO / "tests" / "fixtures" / "rescore-v2-swa"
 TASK, CONDITION, TRIALS = "wipe_board", "nominal", 3
 
 
 def v2_results() -> dict:
-    """The entry's protocol-2 results: kept beside the re-scored ones after ``rescore --in-place``."""
-    kept = SOURCE / "results.protocol-v2.json"
-    return json.loads((kept if kept.exists() else SOURCE / "results.json").read_text())
+    """The entry's protocol-2 results (its wipe_board/nominal trials 0-2)."""
+    return json.loads((SOURCE / "results.json").read_text())
 
 
 def make_entry(folder: Path, trials: int) -> Path:

@@ -16,8 +16,8 @@ from __future__ import annotations
 from typing import Callable, Sequence
 
 import torch
-from tqdm import tqdm
 
+from slim_envs.progress import progress_bar
 from slim_policy.train.augment import jitter_factors, photometric, random_shift, shift_offsets
 from slim_policy.train.sampler import derive_seed
 from slim_policy.vision import preprocess
@@ -60,7 +60,7 @@ class LatentCache:
         offsets, factors = self.augmentation(draw)
         store = None
         chunks = range(0, n, CHUNK)
-        for lo in tqdm(chunks, desc=f"latent draw {draw}", disable=self.quiet, leave=False):
+        for lo in progress_bar(chunks, desc=f"latent draw {draw}", disable=self.quiet, leave=False):
             hi = min(lo + CHUNK, n)
             samples = [self.dataset[i] for i in range(lo, hi)]
             raw = torch.stack([torch.stack([s[view] for view in self.views]) for s in samples])   # (b, V, S, S, 3)
