@@ -189,7 +189,6 @@ def _read_instructions(space: InstructionSpace, shared_memory, n: int = 1) -> Sh
     return SharedText(space, shared_memory, n)
 
 
-# ``import slim_envs.gym_env`` before Gymnasium was loaded: the ids are registered now that this module is whole.
-from slim_envs import gym_ids as _gym_ids  # noqa: E402
-
-_gym_ids.finish_pending()
+# Importing this module means Gymnasium is wanted: its ids are registered here, once the module is whole
+# (slim_envs.gym_ids' hook fires while this module's own ``import gymnasium`` runs, too early to do it).
+register_all()

@@ -15,16 +15,13 @@ import warnings
 
 GYMNASIUM = "gymnasium"
 GYM_ENV = "slim_envs.gym_env"
-_pending = False   # Gymnasium finished loading while slim_envs.gym_env was itself being imported
 
 
 def _register() -> None:
-    global _pending
     module = sys.modules.get(GYM_ENV)
     if module is not None and not hasattr(module, "register_all"):
         # ``import slim_envs.gym_env`` imports Gymnasium at its top, so the hook fires before gym_env has
-        # defined what it registers with: gym_env calls ``finish_pending`` once it has.
-        _pending = True
+        # defined what it registers with; gym_env registers the ids itself at its end.
         return
     try:
         from slim_envs.gym_env import register_all   # local: needs gymnasium and the task classes
@@ -51,14 +48,6 @@ class _AfterGymnasium(importlib.abc.MetaPathFinder):
             _register()
         spec.loader.exec_module = exec_module
         return spec
-
-
-def finish_pending() -> None:
-    """Called at the end of slim_envs.gym_env: register the ids a hook had to leave for it."""
-    global _pending
-    if _pending:
-        _pending = False
-        _register()
 
 
 def install() -> None:
