@@ -74,7 +74,3 @@ class LatentCache:
                 store = torch.empty((n, *latent.shape[1:]), dtype=STORE_DTYPE)
             store[lo:hi] = latent.to(STORE_DTYPE)
         return store
-
-    @property
-    def nbytes(self) -> int:
-        return sum(t.numel() * t.element_size() for t in self._store.values())

@@ -74,7 +74,7 @@ def curve(run: Path, tasks: Sequence[str], conditions: Sequence[str], trials: in
     to the previous point per condition (100 x mean, 95% interval, sign-flip p)."""
     from slim_envs.leaderboard.stats import paired_difference
 
-    points, previous = [], None
+    points, arrays, previous = [], [], None
     for folder in sorted((run / VAL_DIR).glob("step_*")):
         arr = _scores(folder, tasks, conditions, trials)
         if arr is None:
@@ -89,22 +89,23 @@ def curve(run: Path, tasks: Sequence[str], conditions: Sequence[str], trials: in
                                         "p": round(p, 4)}
             point["conditions"][condition] = block
         points.append(point)
+        arrays.append(arr)
         previous = arr
     return {"format": FORMAT, "tasks": list(tasks), "conditions": list(conditions), "trials": trials,
-            "points": points, "plateau": plateau(run, points, tasks, conditions, trials)}
+            "points": points, "plateau": plateau(arrays)}
 
 
-def plateau(run: Path, points: list[dict], tasks, conditions, trials) -> bool:
-    """The newest PLATEAU_POINTS points differ pairwise within intervals that hold 0, on every condition."""
+def plateau(arrays: list[np.ndarray]) -> bool:
+    """The newest PLATEAU_POINTS points' scores (tasks, conditions, trials) differ pairwise within intervals
+    that hold 0, on every condition."""
     from slim_envs.leaderboard.stats import paired_difference
 
-    if len(points) < PLATEAU_POINTS:
+    if len(arrays) < PLATEAU_POINTS:
         return False
-    arrays = [_scores(run / VAL_DIR / f"step_{p['step']:08d}", tasks, conditions, trials)
-              for p in points[-PLATEAU_POINTS:]]
+    arrays = arrays[-PLATEAU_POINTS:]
     for a in range(PLATEAU_POINTS):
         for b in range(a + 1, PLATEAU_POINTS):
-            for j in range(len(conditions)):
+            for j in range(arrays[a].shape[1]):
                 _, ci, _ = paired_difference(arrays[b][:, j] - arrays[a][:, j])
                 if not ci[0] <= 0.0 <= ci[1]:
                     return False
