@@ -46,7 +46,7 @@ def test_submitted_text_is_escaped_in_html_and_markdown(board):
     assert "&lt;script&gt;alert(&quot;x&quot;)&lt;/script&gt; &amp; co" in page
     assert not re.search(r"<script", page, re.I) and "<img src=x" not in page
     md = format_markdown(board)
-    assert "&lt;script&gt;alert(\"x\")&lt;/script&gt; &amp; co" in md and "<script" not in md
+    assert "&lt;script>alert(\"x\")&lt;/script> & co" in md and "<script" not in md
     assert "&quot;" not in md and "&#x27;" not in md   # quotes stay quotes in Markdown (HTML escaping is the page's)
     assert r"\| \*bold\*" in md   # a pipe in notes cannot break the table
 
@@ -112,4 +112,13 @@ def test_the_page_shows_table_and_chart_in_headless_chromium(board, tmp_path):
 def test_markdown_keeps_quotes_as_quotes():
     from slim_envs.leaderboard.tables import md_escape
     assert md_escape("the protocol's \"upper\" reference") == "the protocol's \"upper\" reference"
-    assert md_escape("a <b> & c") == "a &lt;b&gt; &amp; c"
+    assert md_escape("a <b> & c") == "a &lt;b> & c"          # no tag opens; > and a lone & read as themselves
+
+
+def test_markdown_notes_read_as_plain_text_and_open_nothing():
+    from slim_envs.leaderboard.tables import md_escape
+    assert md_escape("cosine 3e-4 -> 1e-6 (>= 25 on nominal)") == "cosine 3e-4 -> 1e-6 (>= 25 on nominal)"
+    # What would render as something else is quoted: an entity shows as typed, a tag as text.
+    assert md_escape("&amp; &#x27; &copy;") == "&amp;amp; &amp;#x27; &amp;copy;"
+    assert md_escape("<img src=x onerror=alert(1)>") == "&lt;img src=x onerror=alert(1)>"
+    assert md_escape("a | b *c* `d` [e](f)") == r"a \| b \*c\* \`d\` \[e\](f)"

@@ -85,3 +85,25 @@ def test_frame_cache_run_trains_like_the_plain_one_and_records_itself(tmp_path):
         assert mb["loss"] == pytest.approx(ma["loss"], rel=5e-3), ma["step"]     # measured: <= 1e-3
     assert json.loads((tmp_path / "cached" / "run.json").read_text())["identity"]["frame_cache"] is True
     assert "frame_cache" not in json.loads((tmp_path / "plain" / "run.json").read_text())["identity"]
+
+
+def test_stop_at_ends_a_stretch_of_the_same_schedule(tmp_path):
+    """--stop-at ends a working stretch with a checkpoint; the schedule stays the full run's, so stretches
+    run back to back are the straight run, and a stretch that is already past its stop does nothing."""
+    straight = train(sup.options(tmp_path / "straight"))
+    run = tmp_path / "stretches"
+    first = train(sup.options(run, stop_at=2))
+    assert first["step"] == 2 and first["interrupted"] and resolve_checkpoint(run).name == "step_00000002"
+    again = train(sup.options(run, stop_at=2))
+    assert again["step"] == 2 and again["steps_this_run"] == 0
+    train(sup.options(run, stop_at=4))
+    last = train(sup.options(run))
+    assert last["step"] == straight["step"] == 6 and not last["interrupted"]
+    a, b = read_metrics(tmp_path / "straight" / "metrics.jsonl"), read_metrics(run / "metrics.jsonl")
+    assert [m["step"] for m in b] == list(range(1, 7))
+    assert [(m["lr"], m["loss"]) for m in a] == [(m["lr"], m["loss"]) for m in b]   # one schedule, same bits
+
+
+def test_stop_at_must_be_a_step():
+    with pytest.raises(ValueError, match="--stop-at"):
+        sup.options("unused", stop_at=0)

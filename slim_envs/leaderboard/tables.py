@@ -1,7 +1,6 @@
 """The board as a plain-text table, a Markdown table or JSON (``show --format``; render's Markdown)."""
 from __future__ import annotations
 
-import html
 import json
 import re
 
@@ -91,11 +90,16 @@ def format_text(board: Board) -> str:
     return "\n".join(out)
 
 
+_ENTITY_LIKE = re.compile(r"&(?=#?\w+;)")
+
+
 def md_escape(text: str) -> str:
-    """User text safe inside a Markdown table cell: the characters that open HTML (``<``, ``>``, ``&``) as
-    entities, pipes and emphasis characters quoted. Quotes stay as they are (``it's``): Markdown shows an
-    entity like ``&#x27;`` literally inside code and some viewers, and quotes open nothing outside a tag."""
-    text = html.escape(" ".join(str(text).split()), quote=False)
+    """User text safe inside a Markdown table cell, and readable as plain text: only what could open
+    something is quoted. ``<`` (a tag) becomes ``&lt;``, an ``&`` that would read as an entity becomes
+    ``&amp;``, pipes, brackets, backticks and emphasis characters get a backslash. ``>`` (``->``, ``>=``),
+    a lone ``&`` and quotes (``it's``) stay as they are: none opens anything inside a line, and an entity
+    shows literally in a plain-text reader, in code and in some viewers (HTML escaping is the page's)."""
+    text = _ENTITY_LIKE.sub("&amp;", " ".join(str(text).split())).replace("<", "&lt;")
     return re.sub(r"([\\|*_`\[\]])", r"\\\1", text)
 
 

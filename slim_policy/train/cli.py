@@ -48,6 +48,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="seed an --out that holds no checkpoint from a committed snapshot (`slim-policy snapshot`), "
                         "then resume; the demos may sit at another path (same files by name) and --init too "
                         "(same weights)")
+    p.add_argument("--stop-at", type=int, default=None, metavar="STEP",
+                   help="end this working stretch after step STEP with a checkpoint; the schedule stays --steps/"
+                        "--epochs long, so a later run of the same command (another --stop-at, or none) goes on")
     p.add_argument("--no-ema", action="store_true", help="Stage 1 ablation: FDM target from the online encoder")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config field, e.g. vision.image_size=32, vision.encoder.width=64 (the "
@@ -70,7 +73,7 @@ def options_from_args(args: argparse.Namespace) -> TrainOptions:
                         language_path=args.language_path, plots=not args.no_plots, frame_cache=args.frame_cache,
                         vision_weights=args.vision_weights, val_every=args.val_every, val_trials=args.val_trials,
                         val_tasks=tuple(args.val_tasks.split(",")) if args.val_tasks else None,
-                        resume_from=args.resume_from)
+                        resume_from=args.resume_from, stop_at=args.stop_at)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -391,7 +391,10 @@ def _train(opts: TrainOptions, d: ddp.Dist, stop: threading.Event, on_step: Step
     log = open(metrics_path, "a") if d.main else None
     bar = progress_bar(total=s.total, initial=s.pos.step, disable=not d.main, desc=f"stage {opts.stage}")
     try:
-        while s.pos.step < s.total and not stopping:
+        end = min(s.total, opts.stop_at) if opts.stop_at else s.total
+        if s.pos.step >= end and s.pos.step < s.total:
+            tqdm.write(f"{s.run}: at step {s.pos.step}, already past --stop-at {opts.stop_at}; nothing to do")
+        while s.pos.step < end and not stopping:
             for collated in _loader(s):
                 record, stopping = _step(s, collated, params, amp, stop)
                 record["wall_s"] = round(time.perf_counter() - started, 3)
@@ -402,7 +405,7 @@ def _train(opts: TrainOptions, d: ddp.Dist, stop: threading.Event, on_step: Step
                 bar.set_postfix(loss=f"{record['loss']:.4f}", refresh=False)
                 if on_step is not None:
                     on_step(s.pos.step, record)
-                last = s.pos.step == s.total or stopping
+                last = s.pos.step >= end or stopping
                 if s.pos.step % s.train_cfg.save_every == 0 or last:
                     if d.main:
                         saved = save_training_checkpoint(s.run, s.model, s.stats, s.optimizer, s.pos, s.ema, s.meta,

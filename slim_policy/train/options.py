@@ -48,6 +48,9 @@ class TrainOptions:
     val_trials: int = 1               # val trials per task (nominal condition)
     val_tasks: tuple[str, ...] | None = None   # default: every task of the protocol
     resume_from: str | None = None    # a snapshot (slim_policy.train.snapshot) that seeds an --out without checkpoints
+    stop_at: int | None = None        # end this working stretch after this step, with a checkpoint; the schedule
+                                      # stays --steps/--epochs long (not part of the identity: a later stretch
+                                      # resumes with another value or none)
 
     def __post_init__(self) -> None:
         if self.stage not in (1, 2):
@@ -62,6 +65,8 @@ class TrainOptions:
             raise ValueError("give --vision-weights or --init, not both (--init already holds an encoder)")
         if self.keep_every is not None and self.keep_every < 1:
             raise ValueError("--keep-every must be >= 1")
+        if self.stop_at is not None and self.stop_at < 1:
+            raise ValueError("--stop-at must be >= 1")
         if (self.val_every is not None and self.val_every < 1) or self.val_trials < 1:
             raise ValueError("--val-every and --val-trials must be >= 1")
 
