@@ -46,7 +46,7 @@ def test_interrupted_and_resumed_run_matches_straight_run(tmp_path):
     # 1) SIGINT during step 3 (the hook runs after step 2's all-reduce; every rank sees the flag at the
     #    next one): stop after step 3 with a checkpoint off the save_every grid.
     first = train(sup.options(run, extra=extra), on_step=_interrupt_at(2))
-    assert first["interrupted"] and first["step"] == 3
+    assert first["interrupted"] and first["step"] == 3 and not first["stretch_end"]
     assert resolve_checkpoint(run).name == "step_00000003"
     # 2) Same command: resumes at 3, then crashes after step 5 with no checkpoint since step 4.
     with pytest.raises(Crash):
@@ -94,6 +94,7 @@ def test_stop_at_ends_a_stretch_of_the_same_schedule(tmp_path):
     run = tmp_path / "stretches"
     first = train(sup.options(run, stop_at=2))
     assert first["step"] == 2 and first["interrupted"] and resolve_checkpoint(run).name == "step_00000002"
+    assert first["stretch_end"]          # a planned end: the CLI exits 0, a signal's stop exits 130
     again = train(sup.options(run, stop_at=2))
     assert again["step"] == 2 and again["steps_this_run"] == 0
     train(sup.options(run, stop_at=4))

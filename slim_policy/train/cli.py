@@ -85,4 +85,4 @@ def run(args: argparse.Namespace) -> int:
     summary = train(opts)
     if summary["rank"] == 0:
         print(json.dumps(summary, indent=2))
-    return 0 if not summary["interrupted"] else 130
+    return 0 if not summary["interrupted"] or summary["stretch_end"] else 130

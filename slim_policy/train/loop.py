@@ -430,5 +430,7 @@ def _train(opts: TrainOptions, d: ddp.Dist, stop: threading.Event, on_step: Step
     return {"run": str(s.run), "stage": opts.stage, "step": s.pos.step, "total_steps": s.total,
             "checkpoint": str(saved or s.resumed) if (saved or s.resumed) else None,
             "resumed_from": str(s.resumed) if s.resumed else None, "interrupted": s.pos.step < s.total,
+            # a planned end of a working stretch (--stop-at), not a signal or a crash
+            "stretch_end": bool(opts.stop_at) and s.pos.step >= min(s.total, opts.stop_at) and not stopping,
             "world_size": d.world, "rank": d.rank, "steps_this_run": done,
             "steps_per_s": round(done / elapsed, 3) if elapsed > 0 else None}
