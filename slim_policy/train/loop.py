@@ -390,8 +390,8 @@ def _train(opts: TrainOptions, d: ddp.Dist, stop: threading.Event, on_step: Step
     stopping = False
     log = open(metrics_path, "a") if d.main else None
     bar = progress_bar(total=s.total, initial=s.pos.step, disable=not d.main, desc=f"stage {opts.stage}")
+    end = min(s.total, opts.stop_at) if opts.stop_at else s.total      # this working stretch's last step
     try:
-        end = min(s.total, opts.stop_at) if opts.stop_at else s.total
         if s.pos.step >= end and s.pos.step < s.total:
             tqdm.write(f"{s.run}: at step {s.pos.step}, already past --stop-at {opts.stop_at}; nothing to do")
         while s.pos.step < end and not stopping:
@@ -431,6 +431,6 @@ def _train(opts: TrainOptions, d: ddp.Dist, stop: threading.Event, on_step: Step
             "checkpoint": str(saved or s.resumed) if (saved or s.resumed) else None,
             "resumed_from": str(s.resumed) if s.resumed else None, "interrupted": s.pos.step < s.total,
             # a planned end of a working stretch (--stop-at), not a signal or a crash
-            "stretch_end": bool(opts.stop_at) and s.pos.step >= min(s.total, opts.stop_at) and not stopping,
+            "stretch_end": opts.stop_at is not None and s.pos.step >= end and not stopping,
             "world_size": d.world, "rank": d.rank, "steps_this_run": done,
             "steps_per_s": round(done / elapsed, 3) if elapsed > 0 else None}
