@@ -8,6 +8,11 @@ Peak memory is measured in a separate fresh process as the increment over the pr
 model is built: device memory on CUDA (``max_memory_allocated``), peak resident set size on CPU (VmHWM,
 after resetting it through /proc/self/clear_refs). That process also counts FLOPs of one chunk.
 Weights are random (speed and memory do not depend on their values).
+
+``--compile`` times the same calls through ``torch.compile`` of the three inference stages (encoder, cache,
+cached velocity). It is a measurement, not a scoring mode: inductor reorders floating-point sums, so its
+chunks differ from eager ones in the last bits (the worker checks and reports it), and scored runs stay
+eager so that recorded results replay bit for bit.
 """
 from __future__ import annotations
 
@@ -59,6 +64,9 @@ def _inputs(cfg, device: str, seed: int):
     return [t.to(device) for t in (views, proprio, lang, mask)]
 
 
+COMPILED_STAGES = ("encode_views", "build_cache", "cached_velocity")
+
+
 def _build(args):
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -69,8 +77,27 @@ def _build(args):
     return model, _inputs(cfg, args.device, args.seed), gen
 
 
+def compile_stages(model) -> dict:
+    """Swap the model's inference stages for ``torch.compile``'d ones (fixed shapes: batch 1 never
+    changes) and compare a chunk against eager on the same inputs and noise; returns the compile time of
+    the first call and whether the chunks agree bit for bit."""
+    inputs = _inputs(model.cfg, str(next(model.parameters()).device), seed=1)
+
+    def chunk():
+        return predict_chunk(model, *inputs, generator=torch.Generator(inputs[0].device).manual_seed(1))
+
+    eager = chunk()
+    for name in COMPILED_STAGES:
+        setattr(model, name, torch.compile(getattr(model, name), dynamic=False))
+    t0 = time.perf_counter()
+    compiled = chunk()
+    return {"compile_s": time.perf_counter() - t0, "bits_equal_eager": bool(torch.equal(eager, compiled)),
+            "max_abs_diff_eager": float((eager - compiled).abs().max())}
+
+
 def worker_latency(args) -> dict:
     model, inputs, gen = _build(args)
+    compiled = compile_stages(model) if args.compile else None
     for _ in range(args.warmup):
         predict_chunk(model, *inputs, generator=gen)
     _sync(args.device)
@@ -81,7 +108,7 @@ def worker_latency(args) -> dict:
         predict_chunk(model, *inputs, generator=gen)
         _sync(args.device)
         times.append((time.perf_counter() - t0) * 1e3)
-    return {"latencies_ms": times}
+    return {"latencies_ms": times, "compiled": compiled}
 
 
 def _rss_kib(field: str) -> int:
@@ -128,7 +155,7 @@ def _worker_cmd(args, kind: str) -> list[str]:
     cmd = [sys.executable, "-m", "slim_policy.bench", "--worker", kind, "--config", args.config,
            "--device", args.device, "--dtype", args.dtype, "--calls", str(args.calls), "--warmup",
            str(args.warmup), "--seed", str(args.seed), "--memory-calls", str(args.memory_calls),
-           "--threads", str(args.threads)]
+           "--threads", str(args.threads)] + (["--compile"] if args.compile else [])
     if args.vision_weights:
         cmd += ["--vision-weights", args.vision_weights]
     return cmd
@@ -146,10 +173,14 @@ def run(args) -> dict:
     check_device(args.device)
     pooled: list[float] = []
     per_proc = []
+    compiled = []
     for _ in range(args.procs):
-        lat = _spawn(args, "latency")["latencies_ms"]
+        out = _spawn(args, "latency")
+        lat = out["latencies_ms"]
         per_proc.append(float(np.mean(lat)))
         pooled.extend(lat)
+        if out["compiled"]:
+            compiled.append(out["compiled"])
     memory = _spawn(args, "memory")
     arr = np.asarray(pooled)
     return {
@@ -163,7 +194,14 @@ def run(args) -> dict:
         "per_proc_mean_ms": per_proc,
         "peak_incremental_gib": memory["peak_bytes"] / GIB, "weights_gib": memory["weight_bytes"] / GIB,
         "gflops_per_chunk": memory["flops"] / 1e9,
+        "compile": _compile_summary(compiled) if args.compile else None,
     }
+
+
+def _compile_summary(per_proc: list[dict]) -> dict:
+    return {"stages": list(COMPILED_STAGES), "median_compile_s": float(np.median([c["compile_s"] for c in per_proc])),
+            "bits_equal_eager": all(c["bits_equal_eager"] for c in per_proc),
+            "max_abs_diff_eager": max(c["max_abs_diff_eager"] for c in per_proc)}
 
 
 def _cpu_name() -> str:
@@ -185,6 +223,11 @@ def format_summary(s: dict) -> str:
         ("peak incremental memory", f"{s['peak_incremental_gib']:.2f} GiB (weights {s['weights_gib']:.2f} GiB)"),
         ("compute per chunk", f"{s['gflops_per_chunk']:.2f} GFLOPs"),
     ]
+    c = s.get("compile")
+    if c:
+        bits = ("bit-equal to eager" if c["bits_equal_eager"]
+                else f"NOT bit-equal to eager (max |diff| {c['max_abs_diff_eager']:.1e}): not for scoring")
+        rows.append(("torch.compile", f"{', '.join(c['stages'])}; first call {c['median_compile_s']:.1f} s; {bits}"))
     width = max(len(k) for k, _ in rows)
     return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
 
@@ -200,6 +243,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=0, help="CPU intra-op threads (0: torch's default)")
     p.add_argument("--vision-weights", default=None, help="a DINOv2 checkpoint for the visual encoder")
+    p.add_argument("--compile", action="store_true",
+                   help="time torch.compile'd inference stages (reports compile time and bit-equality with eager)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
 
 

@@ -42,3 +42,32 @@ def test_bench_cli_fresh_processes(capsys):
     out = json.loads(capsys.readouterr().out)
     assert out["pooled_calls"] == 6 and len(out["per_proc_mean_ms"]) == 2
     assert out["p95_ms"] >= out["p50_ms"] > 0 and out["peak_incremental_gib"] > 0
+
+
+def test_compile_flag_reaches_the_workers_and_the_table():
+    args = _args()
+    assert "--compile" not in bench._worker_cmd(args, "latency")
+    args.compile = True
+    assert bench._worker_cmd(args, "latency")[-1] == "--compile"
+    summary = {"config": "tiny", "device": "cpu", "device_name": "x", "threads": 1, "dtype": "fp32", "procs": 1,
+               "warmup": 1, "calls_per_proc": 3, "pooled_calls": 3, "horizon": 8, "flow_steps": 4,
+               "mean_ms": 2.0, "p50_ms": 2.0, "p95_ms": 3.0, "per_proc_mean_ms": [2.0],
+               "peak_incremental_gib": 0.1, "weights_gib": 0.01, "gflops_per_chunk": 0.1,
+               "compile": bench._compile_summary([{"compile_s": 4.0, "bits_equal_eager": True, "max_abs_diff_eager": 0.0},
+                                                  {"compile_s": 2.0, "bits_equal_eager": False,
+                                                   "max_abs_diff_eager": 1.2e-7}])}
+    table = bench.format_summary(summary)
+    # one process that differs from eager makes the whole measurement "not for scoring"
+    assert "first call 3.0 s" in table and "NOT bit-equal to eager (max |diff| 1.2e-07)" in table
+    assert "torch.compile" not in bench.format_summary({**summary, "compile": None})
+
+
+@pytest.mark.slow
+def test_compiled_stages_are_timed_and_checked_against_eager():
+    out = bench.worker_latency(_args(calls=2))
+    args = _args(calls=2)
+    args.compile = True
+    compiled = bench.worker_latency(args)["compiled"]
+    assert out["compiled"] is None
+    assert compiled["compile_s"] > 0 and compiled["max_abs_diff_eager"] < 1e-4
+    assert compiled["bits_equal_eager"] == (compiled["max_abs_diff_eager"] == 0.0)
