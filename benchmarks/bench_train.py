@@ -9,12 +9,16 @@ fits in a budget. Prints steps/s and samples/s per stage, with the preset's imag
             --set vision.image_size=96        # overrides apply in order: room for the tokens first
 
     ... benchmarks/bench_train.py --config cpu --levers --rounds 3 --steps 12    # Stage-2 lever table
+    ... benchmarks/bench_train.py --config cpu --trunks --rounds 3 --steps 12    # wider / deeper trunks
 
 ``--levers``: Stage-2 samples/s of the preset's recipe against each step-cost lever and the levers together
 (LEVERS below), from one Stage-1 checkpoint, interleaved: each round runs every lever once, in order, and a
 lever's figure is the median of its rounds, so a load that comes and goes hits them alike. A latent-cache
 lever builds its draw in its first step (excluded with the warm-up); the build is timed on its own and
 printed per window, with what a whole run of --epochs over --windows windows costs with each lever.
+``--trunks``: the same table for wider and deeper trunks (TRUNKS below), each from a Stage-1 checkpoint of
+its own shape, with its parameter count: what a bigger model costs per step before any of its steps are
+spent on learning.
 
 Without --data it generates 2 carrot_in_bowl demos at --demo-size px (default 64) into a temporary directory. The first
 ``--warmup`` steps of each stage are excluded (allocator and cache warm-up). Figures depend on the load:
@@ -47,6 +51,29 @@ LEVERS: dict[str, tuple[tuple[str, ...], int]] = {
 }
 
 
+# The preset's trunk (128 wide, 2 blocks, 4 heads) against wider and deeper ones; heads stay 32 wide.
+TRUNKS: dict[str, tuple[tuple[str, ...], int]] = {
+    "trunk 128 x 2 (recipe)": ((), 1),
+    "trunk 192 x 2": (("trunk.width=192", "trunk.heads=6"), 1),
+    "trunk 256 x 2": (("trunk.width=256", "trunk.heads=8"), 1),
+    "trunk 128 x 4": (("trunk.depth=4",), 1),
+    "trunk 192 x 3": (("trunk.width=192", "trunk.heads=6", "trunk.depth=3"), 1),
+}
+
+
+def _model_overrides(overrides: tuple[str, ...]) -> tuple[str, ...]:
+    """The overrides that change the model's shape (training-config ones start with ``train.``)."""
+    return tuple(o for o in overrides if not o.startswith("train."))
+
+
+def _params(args: argparse.Namespace, overrides: tuple[str, ...]) -> int:
+    from slim_policy.model import build_model
+
+    model_cfg, _ = resolve_configs(TrainOptions(stage=2, config=args.config, data="", out="",
+                                                overrides=tuple(args.set) + overrides))
+    return sum(p.numel() for p in build_model(model_cfg).parameters())
+
+
 def _stamped_run(stage: int, args: argparse.Namespace, data: Path, out: Path, init: str | None,
                  overrides: tuple[str, ...] = ()) -> list[float]:
     stamps: list[float] = [time.perf_counter()]
@@ -71,24 +98,34 @@ def measure(stage: int, args: argparse.Namespace, data: Path, base: Path, init: 
             "steps_in_budget": int(steps_per_s * args.budget_h * 3600)}
 
 
-def lever_table(args: argparse.Namespace, data: Path, base: Path) -> dict:
-    init = str(base / "stage1")
-    _stamped_run(1, argparse.Namespace(**{**vars(args), "steps": 2, "warmup": 0}), data, base / "stage1", None)
-    rates: dict[str, list[float]] = {name: [] for name in LEVERS}
+def lever_table(args: argparse.Namespace, data: Path, base: Path,
+                variants: dict[str, tuple[tuple[str, ...], int]] = LEVERS) -> dict:
+    """Stage-2 samples/s of each variant, interleaved over --rounds; the first variant is the baseline."""
+    short = argparse.Namespace(**{**vars(args), "steps": 2, "warmup": 0})
+    inits: dict[tuple[str, ...], str] = {}
+    for overrides, _ in variants.values():         # one Stage-1 checkpoint per model shape
+        shape = _model_overrides(overrides)
+        if shape not in inits:
+            inits[shape] = str(base / f"stage1-{len(inits)}")
+            _stamped_run(1, short, data, Path(inits[shape]), None, shape)
+    rates: dict[str, list[float]] = {name: [] for name in variants}
     for r in range(args.rounds):
-        for k, (name, (overrides, threads)) in enumerate(LEVERS.items()):
+        for k, (name, (overrides, threads)) in enumerate(variants.items()):
             torch.set_num_threads(threads)
+            init = inits[_model_overrides(overrides)]
             rates[name].append(_rate(_stamped_run(2, args, data, base / f"round{r}-lever{k}", init, overrides),
                                      args.warmup))
-    build = {threads: _cache_build_s_per_window(args, data, init, threads) for threads in (1, 2)}
+    cached = any("latent_draws" in o for overrides, _ in variants.values() for o in overrides)
+    build = ({threads: _cache_build_s_per_window(args, data, inits[()], threads) for threads in (1, 2)}
+             if cached else {})
     torch.set_num_threads(args.threads)
     windows = _windows(data, args)
-    base_rate = statistics.median(rates["recipe"]) * args.batch_size
+    base_rate = statistics.median(next(iter(rates.values()))) * args.batch_size
     rows = {}
-    for name, (overrides, threads) in LEVERS.items():
+    for name, (overrides, threads) in variants.items():
         samples_per_s = statistics.median(rates[name]) * args.batch_size
-        row = {"threads": threads, "overrides": list(overrides), "samples_per_s": round(samples_per_s, 1),
-               "x_recipe": round(samples_per_s / base_rate, 2),
+        row = {"threads": threads, "overrides": list(overrides), "params": _params(args, overrides),
+               "samples_per_s": round(samples_per_s, 1), "x_recipe": round(samples_per_s / base_rate, 2),
                "rounds": [round(x * args.batch_size, 1) for x in rates[name]]}
         if any("latent_draws" in o for o in overrides):
             row["cache_build_s_per_window"] = round(build[threads], 6)
@@ -135,10 +172,11 @@ def _windows(data: Path, args: argparse.Namespace) -> int:
 
 def print_levers(table: dict) -> None:
     hours_key = next(k for k in next(iter(table["levers"].values())) if k.startswith("hours_for_"))
-    print(f"\n| lever | threads | Stage-2 samples/s | x recipe | {hours_key.replace('_', ' ')} |")
-    print("|---|---:|---:|---:|---:|")
+    print(f"\n| lever | threads | parameters | Stage-2 samples/s | x recipe | {hours_key.replace('_', ' ')} |")
+    print("|---|---:|---:|---:|---:|---:|")
     for name, row in table["levers"].items():
-        print(f"| {name} | {row['threads']} | {row['samples_per_s']} | {row['x_recipe']} | {row[hours_key]} |")
+        print(f"| {name} | {row['threads']} | {row['params'] / 1e6:.2f}M | {row['samples_per_s']} | "
+              f"{row['x_recipe']} | {row[hours_key]} |")
 
 
 def main() -> None:
@@ -159,6 +197,7 @@ def main() -> None:
     p.add_argument("--budget-h", type=float, default=3.0, help="hours to convert steps/s into steps")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config override")
     p.add_argument("--levers", action="store_true", help="the Stage-2 lever table instead of the two stages")
+    p.add_argument("--trunks", action="store_true", help="the same table for wider and deeper trunks")
     p.add_argument("--rounds", type=int, default=3, help="--levers: interleaved rounds (median reported)")
     p.add_argument("--epochs", type=float, default=15, help="--levers: epochs of the run the hours are for")
     p.add_argument("--run-windows", type=int, default=144_529,
@@ -169,8 +208,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="bench-train-") as tmp:
         base = Path(tmp)
         data = Path(args.data) if args.data else small_demos(base, args.demo_size)
-        if args.levers:
-            table = lever_table(args, data, base)
+        if args.levers or args.trunks:
+            table = lever_table(args, data, base, TRUNKS if args.trunks else LEVERS)
             print(json.dumps({"config": args.config, "batch_size": args.batch_size, "steps": args.steps,
                               "warmup": args.warmup, "rounds": args.rounds, "overrides": args.set,
                               "load_average": os.getloadavg(), "torch": torch.__version__, **table}, indent=2))
