@@ -72,6 +72,21 @@ def test_plateau_needs_three_points_whose_paired_changes_hold_zero(tmp_path):
     assert data["points"][1]["conditions"]["nominal"]["vs_previous"]["ci"] == [50.0, 50.0]
 
 
+def test_plateau_is_judged_on_points_every_apart(tmp_path):
+    """Points 2,500 apart that hold still do not make a plateau of points 5,000 apart that rise."""
+    tasks = [f"t{i}" for i in range(5)]
+    run = tmp_path / "run"
+    for step, level in ((5000, 0.0), (7500, 0.5), (10000, 0.5), (12500, 0.5), (15000, 1.0)):
+        _point(run, step, np.full((5, 16), level))
+    assert curve(run, tasks, ["nominal"], 16)["plateau"] is False            # 10k, 12.5k, 15k: 15k rose
+    run2 = tmp_path / "run2"
+    for step, level in ((5000, 0.0), (7500, 0.5), (10000, 0.5), (12500, 0.5)):
+        _point(run2, step, np.full((5, 16), level))
+    assert curve(run2, tasks, ["nominal"], 16)["plateau"] is True             # 7.5k, 10k, 12.5k: flat
+    spaced = curve(run2, tasks, ["nominal"], 16, every=5000)                  # only 5k and 10k are 5,000 apart
+    assert spaced["plateau"] is False and spaced["plateau_every"] == 5000 and len(spaced["points"]) == 4
+
+
 def test_val_curve_refuses_bad_arguments(tmp_path, capsys):
     assert main(["val-curve", str(tmp_path), "--conditions", "nominal,fog"]) == 2
     assert "unknown condition or task: fog" in capsys.readouterr().err

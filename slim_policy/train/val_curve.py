@@ -9,7 +9,9 @@ between two points is paired per (task, trial), and its 95% bootstrap interval s
 ``--watch`` keeps going as training writes checkpoints (run it on the core training leaves free, with
 ``slim-policy train --keep-every`` equal to ``--every`` so the checkpoints stay), and stops once the run's
 last step is scored. The curve is RUN/val_curve.json and RUN/val_curve.png; ``plateau`` there is true when
-the newest three points (``--every`` apart) differ pairwise by intervals that all hold 0, on every condition.
+the newest three points ``--every`` apart (points at multiples of ``--every``: a run scored once every 2,500
+steps and later every 5,000 still judges the plateau on points 5,000 apart) differ pairwise by intervals that
+all hold 0, on every condition.
 """
 from __future__ import annotations
 
@@ -69,12 +71,14 @@ def _scores(folder: Path, tasks: Sequence[str], conditions: Sequence[str], trial
     return score_grid(records, tasks, conditions)
 
 
-def curve(run: Path, tasks: Sequence[str], conditions: Sequence[str], trials: int) -> dict[str, Any]:
+def curve(run: Path, tasks: Sequence[str], conditions: Sequence[str], trials: int,
+          every: int | None = None) -> dict[str, Any]:
     """The curve over every finished point: progress per condition and task, and the paired difference
-    to the previous point per condition (100 x mean, 95% interval, sign-flip p)."""
+    to the previous point per condition (100 x mean, 95% interval, sign-flip p). The plateau is judged on
+    the points at multiples of ``every`` (all points when None)."""
     from slim_envs.leaderboard.stats import paired_difference
 
-    points, arrays, previous = [], [], None
+    points, arrays, spaced, previous = [], [], [], None
     for folder in sorted((run / VAL_DIR).glob("step_*")):
         arr = _scores(folder, tasks, conditions, trials)
         if arr is None:
@@ -90,9 +94,11 @@ def curve(run: Path, tasks: Sequence[str], conditions: Sequence[str], trials: in
             point["conditions"][condition] = block
         points.append(point)
         arrays.append(arr)
+        if every is None or point["step"] % every == 0:
+            spaced.append(arr)
         previous = arr
     return {"format": FORMAT, "tasks": list(tasks), "conditions": list(conditions), "trials": trials,
-            "points": points, "plateau": plateau(arrays)}
+            "points": points, "plateau_every": every, "plateau": plateau(spaced)}
 
 
 def plateau(arrays: list[np.ndarray]) -> bool:
@@ -180,8 +186,8 @@ def run(args: argparse.Namespace) -> int:
         for step, checkpoint in checkpoints_to_score(args.run_dir, args.every):
             if _scores(args.run_dir / VAL_DIR / f"step_{step:08d}", tasks, args.conditions, args.trials) is None:
                 score_checkpoint(args.run_dir, step, checkpoint, args)
-                write_curve(args.run_dir, curve(args.run_dir, tasks, args.conditions, args.trials))
-        data = curve(args.run_dir, tasks, args.conditions, args.trials)
+                write_curve(args.run_dir, curve(args.run_dir, tasks, args.conditions, args.trials, args.every))
+        data = curve(args.run_dir, tasks, args.conditions, args.trials, args.every)
         write_curve(args.run_dir, data)
         if not args.watch or _finished(args.run_dir):
             break
