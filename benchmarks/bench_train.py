@@ -66,6 +66,10 @@ def _model_overrides(overrides: tuple[str, ...]) -> tuple[str, ...]:
     return tuple(o for o in overrides if not o.startswith("train."))
 
 
+def _uses_latent_cache(overrides: tuple[str, ...]) -> bool:
+    return any("latent_draws" in o for o in overrides)
+
+
 def _params(args: argparse.Namespace, overrides: tuple[str, ...]) -> int:
     from slim_policy.model import build_model
 
@@ -115,7 +119,7 @@ def lever_table(args: argparse.Namespace, data: Path, base: Path,
             init = inits[_model_overrides(overrides)]
             rates[name].append(_rate(_stamped_run(2, args, data, base / f"round{r}-lever{k}", init, overrides),
                                      args.warmup))
-    cached = any("latent_draws" in o for overrides, _ in variants.values() for o in overrides)
+    cached = any(_uses_latent_cache(overrides) for overrides, _ in variants.values())
     build = ({threads: _cache_build_s_per_window(args, data, inits[()], threads) for threads in (1, 2)}
              if cached else {})
     torch.set_num_threads(args.threads)
@@ -127,7 +131,7 @@ def lever_table(args: argparse.Namespace, data: Path, base: Path,
         row = {"threads": threads, "overrides": list(overrides), "params": _params(args, overrides),
                "samples_per_s": round(samples_per_s, 1), "x_recipe": round(samples_per_s / base_rate, 2),
                "rounds": [round(x * args.batch_size, 1) for x in rates[name]]}
-        if any("latent_draws" in o for o in overrides):
+        if _uses_latent_cache(overrides):
             row["cache_build_s_per_window"] = round(build[threads], 6)
         run_samples = args.epochs * args.run_windows
         hours = run_samples / samples_per_s / 3600

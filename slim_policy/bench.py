@@ -199,7 +199,8 @@ def run(args) -> dict:
 
 
 def _compile_summary(per_proc: list[dict]) -> dict:
-    return {"stages": list(COMPILED_STAGES), "median_compile_s": float(np.median([c["compile_s"] for c in per_proc])),
+    return {"stages": list(COMPILED_STAGES),
+            "median_compile_s": float(np.median([c["compile_s"] for c in per_proc])),
             "bits_equal_eager": all(c["bits_equal_eager"] for c in per_proc),
             "max_abs_diff_eager": max(c["max_abs_diff_eager"] for c in per_proc)}
 

@@ -78,7 +78,7 @@ def curve(run: Path, tasks: Sequence[str], conditions: Sequence[str], trials: in
     the points at multiples of ``every`` (all points when None)."""
     from slim_envs.leaderboard.stats import paired_difference
 
-    points, arrays, spaced, previous = [], [], [], None
+    points, spaced, previous = [], [], None
     for folder in sorted((run / VAL_DIR).glob("step_*")):
         arr = _scores(folder, tasks, conditions, trials)
         if arr is None:
@@ -93,7 +93,6 @@ def curve(run: Path, tasks: Sequence[str], conditions: Sequence[str], trials: in
                                         "p": round(p, 4)}
             point["conditions"][condition] = block
         points.append(point)
-        arrays.append(arr)
         if every is None or point["step"] % every == 0:
             spaced.append(arr)
         previous = arr
@@ -158,7 +157,8 @@ def _finished(run: Path) -> bool:
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("run_dir", metavar="RUN", type=Path, help="a `slim-policy train` run directory (Stage 2)")
-    p.add_argument("--every", type=int, default=5000, help="score checkpoints at multiples of N steps (default 5000)")
+    p.add_argument("--every", type=int, default=5000,
+                   help="score checkpoints at multiples of N steps and judge the plateau on those points (default 5000)")
     p.add_argument("--trials", type=int, default=16, help="val trials per task and condition (default 16)")
     p.add_argument("--conditions", default="nominal,background", help="comma-separated (default nominal,background)")
     p.add_argument("--tasks", default=None, help="comma-separated tasks (default: all)")
