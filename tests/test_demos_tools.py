@@ -91,6 +91,27 @@ def test_info_reports_counts_sizes_and_writes_normalisation_stats(ref, capsys):
     assert norm.action.dim == 7 and norm.proprio.dim == 17
 
 
+def test_info_compare_names_the_demos_that_differ_from_another_set(ref, tmp_path, capsys):
+    """Per-demo digests in stats.json: a regenerated set is compared demo by demo, not by its totals."""
+    import shutil
+    assert cli_main(["demos", "info", str(ref)]) == 0
+    recorded = tmp_path / "recorded_stats.json"
+    shutil.copy(ref / "stats.json", recorded)
+    digests = json.loads(recorded.read_text())["demo_digests"][layout.file_name(sup.TASK, "nominal")]
+    assert sorted(digests) == [f"demo_{i}" for i in range(sup.PER_TASK)]
+    capsys.readouterr()
+    assert cli_main(["demos", "info", str(ref), "--compare", str(recorded)]) == 0
+    assert f"{sup.PER_TASK} of {sup.PER_TASK} demos identical" in capsys.readouterr().out
+    other = shutil.copytree(ref, tmp_path / "other")
+    with h5py.File(sup.task_file(other), "a") as f:          # one action nudged by one float32 step
+        a = f["data/demo_1/actions"]
+        a[3, 0] = np.nextafter(a[3, 0], np.float32(2.0))
+    assert cli_main(["demos", "info", str(other), "--compare", str(recorded)]) == 0
+    out = capsys.readouterr().out
+    assert f"{sup.PER_TASK - 1} of {sup.PER_TASK} demos identical" in out
+    assert "demo_1: here" in out and "(same length, other values)" in out
+
+
 def test_cli_lists_the_demos_commands(capsys):
     with pytest.raises(SystemExit):
         cli_main(["demos", "--help"])

@@ -87,3 +87,67 @@ def test_a_damaged_snapshot_or_another_run_is_refused(tmp_path):
         f.rename(f.with_name("x" + f.name))
     with pytest.raises(ValueError, match="differs in: .*data"):
         train(dataclasses.replace(opts, data=str(renamed)))
+
+
+def _regenerated_with_fewer_windows(tmp_path):
+    """The same demo files by name, one demo shorter: what a regeneration that came out different gives."""
+    import h5py
+
+    data = shutil.copytree(sup.demo_dir(), tmp_path / "regenerated")
+    (path,) = data.glob("*.hdf5")
+    with h5py.File(path, "a") as f:
+        del f["data"]["demo_1"]
+    return data
+
+
+def test_a_run_goes_on_over_regenerated_data_only_when_told_and_records_it(tmp_path):
+    opts = sup.options(tmp_path / "run", steps=5)
+    first = train(opts, on_step=_interrupt_at(2))
+    assert first["interrupted"] and first["step"] == 3
+    before = json.loads((tmp_path / "run" / "run.json").read_text())["identity"]["windows"]
+    data = _regenerated_with_fewer_windows(tmp_path)
+    moved = dataclasses.replace(opts, data=str(data))
+    with pytest.raises(ValueError, match=r"differs in: windows.*--data-changed REASON"):
+        train(moved)
+    done = train(dataclasses.replace(moved, data_changed="demos regenerated on another CPU"))
+    assert done["step"] == 5 and done["resumed_from"].endswith("step_00000003")
+    record = json.loads((tmp_path / "run" / "run.json").read_text())
+    (change,) = record["data_changes"]
+    assert change["after_step"] == 3 and change["reason"] == "demos regenerated on another CPU"
+    assert change["from"]["windows"] == before and change["to"]["windows"] == record["identity"]["windows"] < before
+    assert len(change["to"]["files_sha256"]) == 1
+    # The run now is the run over the new data: resuming it needs no flag, the old data is refused.
+    assert train(dataclasses.replace(moved, steps=5))["step"] == 5
+    with pytest.raises(ValueError, match="differs in: windows"):
+        train(dataclasses.replace(opts, data=str(sup.demo_dir())))
+
+
+def test_only_the_data_may_change_under_data_changed(tmp_path):
+    opts = sup.options(tmp_path / "run", steps=3)
+    train(dataclasses.replace(opts, steps=3, stop_at=2))
+    data = _regenerated_with_fewer_windows(tmp_path)
+    with pytest.raises(ValueError, match=r"differs in: seed, windows"):
+        train(dataclasses.replace(opts, data=str(data), seed=1, data_changed="regenerated"))
+    assert "data_changes" not in json.loads((tmp_path / "run" / "run.json").read_text())
+
+
+def test_a_snapshot_carries_the_val_points_and_follows_a_data_change(tmp_path):
+    opts = sup.options(tmp_path / "run", steps=4)
+    train(dataclasses.replace(opts, stop_at=2))
+    run = tmp_path / "run"
+    point = run / "val" / "step_00000002"
+    point.mkdir(parents=True)
+    (point / "episodes.jsonl").write_text(json.dumps({"task": sup.TASK, "condition": "nominal", "trial": 0,
+                                                      "score": 0.5}) + "\n")
+    committed = tmp_path / "candidate"
+    assert main(["snapshot", str(run), "--to", str(committed)]) == 0
+    assert "val/step_00000002/episodes.jsonl" in json.loads((committed / "SNAPSHOT.json").read_text())["files"]
+    # The machine is lost; the run goes on elsewhere over regenerated data, and its next snapshot replaces
+    # the one taken before the change (the same run), with the val point restored from the first.
+    fresh = tmp_path / "fresh"
+    data = _regenerated_with_fewer_windows(tmp_path)
+    train(dataclasses.replace(opts, out=str(fresh), data=str(data), resume_from=str(committed),
+                              data_changed="regenerated"))
+    assert (fresh / "val" / "step_00000002" / "episodes.jsonl").read_text() == (point / "episodes.jsonl").read_text()
+    assert main(["snapshot", str(fresh), "--to", str(committed)]) == 0
+    assert json.loads((committed / "SNAPSHOT.json").read_text())["step"] == 4

@@ -92,3 +92,25 @@ def test_val_curve_refuses_bad_arguments(tmp_path, capsys):
     assert "unknown condition or task: fog" in capsys.readouterr().err
     assert main(["val-curve", str(tmp_path)]) == 2
     assert "not a training run" in capsys.readouterr().err
+
+
+def test_points_whose_episodes_are_gone_stay_as_recorded_and_pair_nothing(tmp_path):
+    """A run resumed on a fresh machine from a snapshot without its val episodes keeps the curve it had."""
+    tasks = [f"t{i}" for i in range(5)]
+    run = tmp_path / "run"
+    for step, level in ((5000, 0.0), (10000, 0.5)):
+        _point(run, step, np.full((5, 16), level))
+    (run / "val_curve.json").write_text(json.dumps(curve(run, tasks, ["nominal"], 16, every=5000)))
+    import shutil
+    shutil.rmtree(run / VAL_DIR)                                  # lost with the machine
+    for step, level in ((15000, 0.5), (20000, 0.5), (25000, 0.5)):
+        _point(run, step, np.full((5, 16), level))
+    data = curve(run, tasks, ["nominal"], 16, every=5000)
+    assert [p["step"] for p in data["points"]] == [5000, 10000, 15000, 20000, 25000]
+    assert [p.get("episodes", True) for p in data["points"]] == [False, False, True, True, True]
+    assert data["points"][1]["conditions"]["nominal"]["vs_previous"]["diff"] == pytest.approx(50.0)  # as recorded
+    assert "vs_previous" not in data["points"][2]["conditions"]["nominal"]    # not paired across the gap
+    assert data["plateau"] is True                                            # 15k, 20k, 25k
+    # Another grid's curve is not taken for this one's.
+    other = curve(run, tasks, ["nominal"], 8, every=5000)
+    assert [p["step"] for p in other["points"]] == [15000, 20000, 25000]

@@ -75,6 +75,9 @@ def cmd_info(args) -> int:
     from slim_envs.demos.info import collect, text, write_stats   # local: h5py
     info = collect(args.dir)
     print(text(info))
+    if args.compare:
+        from slim_envs.demos.info import compare
+        print("\n" + compare(info, args.compare))
     print(f"\nwrote {write_stats(args.dir, info)}")
     return 0
 
@@ -140,6 +143,9 @@ def add_demos_parser(subparsers) -> None:
 
     s = sub.add_parser("info", help="counts, lengths, sizes and action statistics (writes DIR/stats.json)")
     s.add_argument("dir")
+    s.add_argument("--compare", default=None, metavar="STATS_JSON",
+                   help="another set's stats.json (e.g. a committed copy): name the demos whose steps or "
+                        "actions/proprio digest differ from it")
     s.set_defaults(func=cmd_info)
 
     s = sub.add_parser("export", help="convert to a LeRobotDataset v3.0 (parquet + mp4) or robomimic HDF5",

@@ -12,6 +12,7 @@ only, never with a NaN, and not at all when no file is readable.
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from pathlib import Path
@@ -89,6 +90,11 @@ def _read_file(root: Path, path: Path) -> tuple[dict, list[np.ndarray], list[np.
         raise BrokenDemoFile(f"unreadable ({type(exc).__name__}: {exc})") from None
     lengths = [len(a) for a in actions]
     size = path.stat().st_size
+    # Each demo's steps and a digest of its actions and proprio: a regenerated set can then be compared
+    # demo by demo (`demos info --compare`), not only by its totals.
+    digests = {n: [len(a), hashlib.sha256(np.ascontiguousarray(a, "<f8").tobytes()
+                                          + np.ascontiguousarray(p, "<f8").tobytes()).hexdigest()[:16]]
+               for n, a, p in zip(names, actions, proprio)}
     entry = {
         "task": task, "condition": condition, "image_size": image_size, "image_codec": codec,
         "demos": len(names), "steps": int(sum(lengths)),
@@ -96,6 +102,7 @@ def _read_file(root: Path, path: Path) -> tuple[dict, list[np.ndarray], list[np.
         if lengths else None,
         "bytes": size, "bytes_per_demo": size // max(1, len(names)), "bytes_per_step": size // max(1, sum(lengths)),
         "expert": None if rerendered else _attempts(root, path),
+        "demo_digests": digests,
     }
     return entry, actions, proprio
 
@@ -121,7 +128,8 @@ def _attempts(root: Path, path: Path) -> dict | None:
 def write_stats(directory: str, info: dict) -> Path:
     path = Path(directory) / STATS_FILE
     stats = {"action": info["action"], "proprio": info["proprio"], "demos": info["demos"], "steps": info["steps"],
-             "files": sorted(info["files"])}
+             "files": sorted(info["files"]),
+             "demo_digests": {name: f["demo_digests"] for name, f in sorted(info["files"].items())}}
     # allow_nan=False: a NaN would be written as a bare NaN token, which is not JSON and poisons a normaliser.
     text = json.dumps(stats, indent=1, allow_nan=False)
     tmp = path.with_suffix(".json.tmp")
@@ -160,3 +168,25 @@ def _size(n: int) -> str:
             return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
         n /= 1000
     return str(n)
+
+
+def compare(info: dict, other_stats: str) -> str:
+    """Which demos of this directory differ from those recorded in another stats.json (steps, digest)."""
+    other = json.loads(Path(other_stats).read_text())
+    if "demo_digests" not in other:
+        raise ValueError(f"{other_stats} records no per-demo digests (written by an older `demos info`)")
+    lines, same, total = [], 0, 0
+    for name in sorted(set(info["files"]) | set(other["demo_digests"])):
+        mine = info["files"].get(name, {}).get("demo_digests", {})
+        theirs = other["demo_digests"].get(name, {})
+        for demo in layout.sorted_demo_names(set(mine) | set(theirs)):
+            total += 1
+            a, b = mine.get(demo), theirs.get(demo)
+            if a == b:
+                same += 1
+                continue
+            steps = lambda d: "absent" if d is None else f"{d[0]} steps"
+            lines.append(f"  {name} {demo}: here {steps(a)}, there {steps(b)}"
+                         + ("" if a is None or b is None or a[0] != b[0] else " (same length, other values)"))
+    head = f"{same} of {total} demos identical to {other_stats}"
+    return "\n".join([head + (":" if lines else "")] + lines)

@@ -48,6 +48,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="seed an --out that holds no checkpoint from a committed snapshot (`slim-policy snapshot`), "
                         "then resume; the demos may sit at another path (same files by name) and --init too "
                         "(same weights)")
+    p.add_argument("--data-changed", default=None, metavar="REASON",
+                   help="resume over data whose window count (or path) differs from what the run recorded, e.g. "
+                        "demos regenerated on a fresh machine; run.json keeps the old and new data, the step and "
+                        "REASON under data_changes (the model, schedule and seed must still match)")
     p.add_argument("--stop-at", type=int, default=None, metavar="STEP",
                    help="end this working stretch after step STEP with a checkpoint; the schedule stays --steps/"
                         "--epochs long, so a later run of the same command (another --stop-at, or none) goes on")
@@ -73,7 +77,8 @@ def options_from_args(args: argparse.Namespace) -> TrainOptions:
                         language_path=args.language_path, plots=not args.no_plots, frame_cache=args.frame_cache,
                         vision_weights=args.vision_weights, val_every=args.val_every, val_trials=args.val_trials,
                         val_tasks=tuple(args.val_tasks.split(",")) if args.val_tasks else None,
-                        resume_from=args.resume_from, stop_at=args.stop_at)
+                        resume_from=args.resume_from, stop_at=args.stop_at,
+                        data_changed=args.data_changed)
 
 
 def run(args: argparse.Namespace) -> int:

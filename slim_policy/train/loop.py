@@ -255,11 +255,13 @@ def _prepare(opts: TrainOptions, d: ddp.Dist) -> _Session:
         else:
             tqdm.write(f"{run} holds checkpoints already: it resumes from its own, not from {opts.resume_from}")
     ddp.barrier(d)
+    at = latest_training_checkpoint(run)
+    at_step = int(at.name.split("_", 1)[1]) if at is not None else None
     if d.main:
-        check_or_write_run(run, ident, extra, write=True)
+        check_or_write_run(run, ident, extra, write=True, data_changed=opts.data_changed, at_step=at_step)
     ddp.barrier(d)
     if not d.main:
-        check_or_write_run(run, ident, extra, write=False)
+        check_or_write_run(run, ident, extra, write=False, data_changed=opts.data_changed, at_step=at_step)
     stats = _load_or_fit_stats(run, dataset, d, init_dir)
 
     resumed = latest_training_checkpoint(run)

@@ -48,6 +48,8 @@ class TrainOptions:
     val_trials: int = 1               # val trials per task (nominal condition)
     val_tasks: tuple[str, ...] | None = None   # default: every task of the protocol
     resume_from: str | None = None    # a snapshot (slim_policy.train.snapshot) that seeds an --out without checkpoints
+    data_changed: str | None = None   # why the run goes on over data that differs from the data it recorded
+                                      # (regenerated demos with other windows): recorded in run.json
     stop_at: int | None = None        # end this working stretch after this step, with a checkpoint; the schedule
                                       # stays --steps/--epochs long (not part of the identity: a later stretch
                                       # resumes with another value or none)
@@ -187,8 +189,19 @@ def _moved_but_same(key: str, recorded: dict[str, Any], extra: dict[str, Any]) -
     return False
 
 
-def check_or_write_run(run: Path, ident: dict[str, Any], extra: dict[str, Any], write: bool) -> None:
-    """First start: record the run (rank 0). Re-run: the recorded identity must match, field by field."""
+# Identity fields that regenerated data may change while the run stays the same run (same schedule, model,
+# seed and optimiser): the data's path and its window count. Anything else differing is another run.
+DATA_FIELDS = ("data", "windows")
+
+
+def check_or_write_run(run: Path, ident: dict[str, Any], extra: dict[str, Any], write: bool,
+                       data_changed: str | None = None, at_step: int | None = None) -> None:
+    """First start: record the run (rank 0). Re-run: the recorded identity must match, field by field.
+
+    ``data_changed`` (a reason) lets a resume go on over data that differs from what the run recorded in its
+    path and window count only, e.g. demos regenerated on a fresh machine that came out a few windows
+    different: run.json then takes the new data fields and keeps the old ones, the step and the reason in
+    ``data_changes``, so the run's record says which steps saw which data."""
     path = run / RUN_FILE
     if path.is_file():
         recorded = json.loads(path.read_text())
@@ -197,9 +210,15 @@ def check_or_write_run(run: Path, ident: dict[str, Any], extra: dict[str, Any], 
         new = json.loads(json.dumps(ident))
         diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k)
                       and not _moved_but_same(k, recorded, extra))
+        if diff and data_changed and set(diff) <= set(DATA_FIELDS):
+            if write:
+                _record_data_change(path, recorded, new, extra, diff, data_changed, at_step)
+            return
         if diff:
+            hint = (" (if only the data was regenerated and came out different, --data-changed REASON goes on "
+                    "over it and records the change)" if set(diff) <= set(DATA_FIELDS) else "")
             raise ValueError(f"{run} holds a different run (differs in: {', '.join(diff)}); resume it with "
-                             f"the same command or choose another --out")
+                             f"the same command or choose another --out{hint}")
         return
     if write:
         run.mkdir(parents=True, exist_ok=True)
@@ -207,3 +226,16 @@ def check_or_write_run(run: Path, ident: dict[str, Any], extra: dict[str, Any], 
         tmp = path.with_suffix(".tmp")
         tmp.write_text(json.dumps(payload, indent=2) + "\n")
         tmp.replace(path)
+
+
+def _record_data_change(path: Path, recorded: dict[str, Any], new: dict[str, Any], extra: dict[str, Any],
+                        fields: list[str], reason: str, at_step: int | None) -> None:
+    change = {"after_step": at_step, "reason": reason,
+              "from": {**{k: recorded["identity"].get(k) for k in fields}, "files": recorded.get("files")},
+              "to": {**{k: new.get(k) for k in fields}, "files": extra.get("files"),
+                     "files_sha256": [file_sha256(f) for f in extra.get("files", []) if Path(f).is_file()]}}
+    payload = {**recorded, **extra, "identity": {**recorded["identity"], **{k: new[k] for k in fields}},
+               "data_changes": recorded.get("data_changes", []) + [change]}
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(payload, indent=2) + "\n")
+    tmp.replace(path)

@@ -2,8 +2,8 @@
 
 A run that takes several days lives outside the work tree and can be lost with its machine. At the end of
 each working stretch, ``snapshot`` copies into DIR (e.g. leaderboard/candidates/<run>/) the run's newest
-training checkpoint with its optimiser and RNG state, its run.json, norm stats, metrics and learning
-curves, and writes DIR/SNAPSHOT.json (step, sha256 of every file). On a fresh machine,
+training checkpoint with its optimiser and RNG state, its run.json, norm stats, metrics, learning curves
+and the val points' per-episode records (``val/step_N/episodes.jsonl``), and writes DIR/SNAPSHOT.json (step, sha256 of every file). On a fresh machine,
 ``slim-policy train <the run's own arguments> --resume-from DIR`` seeds an empty --out from it and
 resumes: the steps that follow are the ones the lost run would have taken.
 
@@ -19,13 +19,17 @@ import shutil
 from pathlib import Path
 
 from slim_policy.checkpoint import CHECKPOINTS_DIR
-from slim_policy.train.options import file_sha256
+from slim_policy.train.options import DATA_FIELDS, file_sha256
 from slim_policy.train.state import latest_training_checkpoint
+from slim_policy.train.val_curve import VAL_DIR
 
 FORMAT = "slim-train-snapshot/1"
 SNAPSHOT_JSON = "SNAPSHOT.json"
 RUN_FILES = ("run.json", "norm_stats.json", "metrics.jsonl", "val_curve.json", "val_curve.png",
              "val_progress.json", "loss.png")
+# Each val point's per-episode records (a few hundred KB): without them a resumed run cannot pair its next
+# point with the earlier ones (slim_policy.train.val_curve), and re-scoring needs checkpoints that are gone.
+VAL_POINT_FILES = ("episodes.jsonl", "results.json", "run.json")
 
 
 def snapshot(run: Path, to: Path) -> dict:
@@ -36,7 +40,7 @@ def snapshot(run: Path, to: Path) -> dict:
     if (to / SNAPSHOT_JSON).is_file():
         old = json.loads((to / SNAPSHOT_JSON).read_text())
         recorded = json.loads((run / "run.json").read_text())["identity"]
-        if old.get("identity") != recorded:
+        if old.get("identity") != recorded and not _same_run_after_data_change(old.get("identity"), run):
             raise ValueError(f"{to} holds a snapshot of another run; choose another --to")
     elif to.exists() and any(p for p in to.iterdir() if p.name not in ("README.md",)):
         raise ValueError(f"{to} exists and holds files that are not a snapshot; choose another --to")
@@ -47,8 +51,14 @@ def snapshot(run: Path, to: Path) -> dict:
     for name in RUN_FILES:
         if (run / name).is_file():
             shutil.copy2(run / name, staged / name)
+    for point in sorted((run / VAL_DIR).glob("step_*")):
+        for name in VAL_POINT_FILES:
+            if (point / name).is_file():
+                (staged / VAL_DIR / point.name).mkdir(parents=True, exist_ok=True)
+                shutil.copy2(point / name, staged / VAL_DIR / point.name / name)
     # Swap in the new snapshot's files; the folder's own README (if any) stays.
     shutil.rmtree(to / CHECKPOINTS_DIR, ignore_errors=True)
+    shutil.rmtree(to / VAL_DIR, ignore_errors=True)
     for item in staged.iterdir():
         target = to / item.name
         if target.is_file():
@@ -62,6 +72,18 @@ def snapshot(run: Path, to: Path) -> dict:
               "identity": json.loads((to / "run.json").read_text())["identity"], "files": files}
     (to / SNAPSHOT_JSON).write_text(json.dumps(record, indent=1) + "\n")
     return record
+
+
+def _same_run_after_data_change(old: dict | None, run: Path) -> bool:
+    """An older snapshot of ``run`` taken before a recorded data change (``train --data-changed``): the
+    identities differ only in the data fields, and the run's data_changes start from the snapshot's data."""
+    record = json.loads((run / "run.json").read_text())
+    changes, now = record.get("data_changes", []), record["identity"]
+    if not old or not changes:
+        return False
+    rest = lambda ident: {k: v for k, v in ident.items() if k not in DATA_FIELDS}
+    return rest(old) == rest(now) and any(c["from"].get("windows", old.get("windows")) == old.get("windows")
+                                          for c in changes)
 
 
 def seed_run(out: Path, source: Path) -> Path:

@@ -75,15 +75,27 @@ def curve(run: Path, tasks: Sequence[str], conditions: Sequence[str], trials: in
           every: int | None = None) -> dict[str, Any]:
     """The curve over every finished point: progress per condition and task, and the paired difference
     to the previous point per condition (100 x mean, 95% interval, sign-flip p). The plateau is judged on
-    the points at multiples of ``every`` (all points when None)."""
+    the points at multiples of ``every`` (all points when None). A point already in the run's
+    val_curve.json whose episodes are not on this machine stays in the curve as recorded
+    (``"episodes": false``); no change is paired across it and the plateau counts from after it."""
     from slim_envs.leaderboard.stats import paired_difference
 
     points, spaced, previous = [], [], None
-    for folder in sorted((run / VAL_DIR).glob("step_*")):
-        arr = _scores(folder, tasks, conditions, trials)
-        if arr is None:
+    scored = {int(f.name.split("_", 1)[1]): f for f in (run / VAL_DIR).glob("step_*")
+              if _scores(f, tasks, conditions, trials) is not None}
+    recorded = {step: point for step, point in _recorded_points(run, tasks, conditions, trials).items()
+                if step not in scored}
+    for step in sorted(set(scored) | set(recorded)):
+        if step in recorded:
+            # Its episodes are gone (a lost machine, a snapshot taken before they travelled with it): keep
+            # the point as recorded, and pair nothing across it.
+            points.append({**recorded[step], "episodes": False})
+            previous = None
+            if every is None or step % every == 0:
+                spaced = []
             continue
-        point: dict[str, Any] = {"step": int(folder.name.split("_", 1)[1]), "conditions": {}}
+        arr = _scores(scored[step], tasks, conditions, trials)
+        point: dict[str, Any] = {"step": step, "conditions": {}}
         for j, condition in enumerate(conditions):
             block = {"progress": round(float(arr[:, j].mean()) * 100, 2),
                      "per_task": {t: round(float(arr[i, j].mean()) * 100, 1) for i, t in enumerate(tasks)}}
@@ -98,6 +110,20 @@ def curve(run: Path, tasks: Sequence[str], conditions: Sequence[str], trials: in
         previous = arr
     return {"format": FORMAT, "tasks": list(tasks), "conditions": list(conditions), "trials": trials,
             "points": points, "plateau_every": every, "plateau": plateau(spaced)}
+
+
+def _recorded_points(run: Path, tasks: Sequence[str], conditions: Sequence[str], trials: int) -> dict[int, dict]:
+    """The points of the run's val_curve.json scored on the same grid, by step ({} when there is none)."""
+    path = run / CURVE_JSON
+    if not path.is_file():
+        return {}
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError:
+        return {}
+    if (data.get("tasks"), data.get("conditions"), data.get("trials")) != (list(tasks), list(conditions), trials):
+        return {}
+    return {int(p["step"]): p for p in data.get("points", [])}
 
 
 def plateau(arrays: list[np.ndarray]) -> bool:
@@ -137,9 +163,17 @@ def _plot(run: Path, data: dict[str, Any]) -> None:
         line, = ax.plot(steps, values, marker="o", lw=2, label=condition)
         # The paired interval of each step's change, drawn around the point it moved from.
         for k in range(1, len(steps)):
-            vs = data["points"][k]["conditions"][condition]["vs_previous"]
+            vs = data["points"][k]["conditions"][condition].get("vs_previous")
+            if vs is None:           # nothing paired across a point whose episodes are gone
+                continue
             lo, hi = values[k - 1] + vs["ci"][0], values[k - 1] + vs["ci"][1]
             ax.plot([steps[k]] * 2, [lo, hi], color=line.get_color(), alpha=0.4, lw=5, solid_capstyle="butt")
+    # Where the run went on over regenerated data (`train --data-changed`).
+    record = json.loads((run / "run.json").read_text()) if (run / "run.json").is_file() else {}
+    for change in record.get("data_changes", []):
+        if change.get("after_step") is not None:
+            ax.axvline(change["after_step"], color="grey", ls="--", lw=1)
+            ax.text(change["after_step"], 101, " data regenerated", fontsize=7, color="grey", va="top")
     ax.set_ylim(-3, 103)
     ax.set_xlabel("optimiser step")
     ax.set_ylabel("val progress")
