@@ -9,7 +9,12 @@ bench, cli.
 It needs the [policy] extra (``pip install 'slim-bench[policy]'``: torch and the language encoder); without it
 this import fails with a MissingExtra that says so.
 """
-from slim_envs.extras import require
+from slim_policy.cpu_kernels import pin as _pin_cpu_kernels
+
+# Before anything runs a torch op: the same kernels, so the same bits, on every x86-64 CPU (cpu_kernels).
+_pin_cpu_kernels()
+
+from slim_envs.extras import require  # noqa: E402
 
 # torch alone: the GPU training box (scripts/gpu_train.sh) trains from packed embeddings, without the
 # language-encoder packages; the encoder that needs them says so when it is built.

@@ -28,6 +28,7 @@ import torch
 from slim_envs.policies.base import Policy
 from slim_envs.spec import ACTION_DIM, ACTION_LAYOUT, IMAGE_SIZE, PROPRIO_DIM
 from slim_policy.checkpoint import load_checkpoint, weights_sha256
+from slim_policy.cpu_kernels import describe as describe_cpu_kernels
 from slim_policy.flow import INTEGRATORS
 from slim_policy.language import LanguageCache, build_encoder
 from slim_policy.model import SlimModel
@@ -127,7 +128,8 @@ class SlimPolicy(Policy):
                      "dtype": str(next(self.model.parameters()).dtype).removeprefix("torch."),
                      # The sampling seed: each episode's own (its record's policy_seed); ``seed`` is the one
                      # used when a caller passes none.
-                     "seed": self.seed, "seed_per_episode": True, "noise_scale": self.noise_scale})
+                     "seed": self.seed, "seed_per_episode": True, "noise_scale": self.noise_scale,
+                     "cpu_kernels": describe_cpu_kernels()})
         return meta
 
     def reset(self, instruction: str, seed: int | None = None) -> None:

@@ -72,11 +72,10 @@ def cmd_rerender(args) -> int:
 
 
 def cmd_info(args) -> int:
-    from slim_envs.demos.info import collect, text, write_stats   # local: h5py
+    from slim_envs.demos.info import collect, compare, text, write_stats   # local: h5py
     info = collect(args.dir)
     print(text(info))
     if args.compare:
-        from slim_envs.demos.info import compare
         print("\n" + compare(info, args.compare))
     print(f"\nwrote {write_stats(args.dir, info)}")
     return 0

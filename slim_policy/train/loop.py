@@ -18,6 +18,7 @@ import contextlib
 import dataclasses
 import json
 import math
+import platform
 import signal
 import threading
 import time
@@ -35,6 +36,7 @@ from slim_envs.progress import progress_bar
 from slim_policy.adapter import VIEWS
 from slim_policy.checkpoint import read_config, read_stats, resolve_checkpoint, weights_sha256
 from slim_policy.config import INFERENCE_ONLY_FIELDS, SlimConfig, config_to_dict, same_weights_config
+from slim_policy.cpu_kernels import describe as describe_cpu_kernels
 from slim_policy.ema import EmaEncoder
 from slim_policy.flow import sample_tau
 from slim_policy.language import LanguageCache
@@ -284,6 +286,7 @@ def _prepare(opts: TrainOptions, d: ddp.Dist) -> _Session:
     if d.main:
         _truncate_metrics(run / METRICS, pos.step)
         truncate_progress(run, pos.step)
+        _record_stretch(run, pos.step)
     encoder = language_encoder_for(dataset, model_cfg, opts.data, opts.language_path)
     language = LanguageCache(encoder, model_cfg.language.max_tokens, cache_dir=opts.lang_cache)
     objective = StageObjective(model, opts.stage, frozen_vision)
@@ -296,6 +299,24 @@ def _prepare(opts: TrainOptions, d: ddp.Dist) -> _Session:
                if opts.stage == 2 and train_cfg.latent_draws else None)
     return _Session(opts, d, model_cfg, train_cfg, run, dataset, batch_size, per_epoch, total, stats, model, ema,
                     optimizer, net, language, pos, resumed, meta, latents)
+
+
+def _record_stretch(run: Path, step: int) -> None:
+    """Append this working stretch's start to run.json: a run that goes on over several sessions and machines
+    says which CPU, torch kernels and versions computed which steps (a later start at an earlier step, after a
+    checkpoint was lost, is recorded too)."""
+    from slim_envs.evaluation.provenance import machine_fingerprint   # local: the env side, only here
+
+    path = run / "run.json"
+    record = json.loads(path.read_text())
+    machine = machine_fingerprint()
+    record.setdefault("stretches", []).append({
+        "from_step": step, "started_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "cpu": machine.get("cpu"), "cpu_kernels": describe_cpu_kernels(), "torch": torch.__version__,
+        "python": platform.python_version()})
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(record, indent=2) + "\n")
+    tmp.replace(path)
 
 
 def _loader(s: _Session) -> DataLoader:
