@@ -14,6 +14,8 @@ from pathlib import Path
 
 import pytest
 
+from test_cross_cpu import _cpu_flags     # /proc/cpuinfo's flags (empty where it is missing)
+
 REPO = Path(__file__).resolve().parents[1]
 ENTRY = REPO / "leaderboard" / "submissions" / "slim-cpu-kp-swa"
 CASE = ("carrot_in_bowl", "distractor", 5)      # its shortest recorded episode (150 steps, a success)
@@ -25,8 +27,8 @@ from slim_envs.evaluation.episode import EpisodeKey, run_episode
 from slim_envs.policies.spec import load_policy
 task, condition, trial, spec = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4]
 env = make(task, condition, trial, render_mode="fast", split="test")
-record = run_episode(env, load_policy(spec), EpisodeKey(task, condition, trial), replan=4, policy_timeout_s=None)
 policy = load_policy(spec)
+record = run_episode(env, policy, EpisodeKey(task, condition, trial), replan=4, policy_timeout_s=None)
 print(json.dumps({k: record[k] for k in ("steps", "score", "final_state_digest")}
                  | {"kernels": policy.metadata()["cpu_kernels"]}))
 """
@@ -40,14 +42,7 @@ def _env(**extra) -> dict:
     return env | extra
 
 
-def _flags() -> set[str]:
-    for line in Path("/proc/cpuinfo").read_text().splitlines():
-        if line.startswith("flags"):
-            return set(line.split(":", 1)[1].split())
-    return set()
-
-
-@pytest.mark.skipif(not Path("/proc/cpuinfo").is_file() or "avx2" not in _flags(), reason="needs an AVX2 x86-64 CPU")
+@pytest.mark.skipif("avx2" not in _cpu_flags(), reason="needs an AVX2 x86-64 CPU")
 def test_a_committed_slim_episode_replays_its_policy_bit_for_bit():
     results = json.loads((ENTRY / "results.json").read_text())
     spec = results["policy"]["spec"]
@@ -66,7 +61,7 @@ def test_the_pin_keeps_a_set_variable_and_can_be_turned_off():
              "os.environ.get('ATEN_CPU_CAPABILITY'), os.environ.get('MKL_ENABLE_INSTRUCTIONS'))")
     run = lambda **extra: subprocess.run([sys.executable, "-c", probe], cwd=REPO, env=_env(**extra),
                                          capture_output=True, text=True, timeout=120).stdout.split()
-    if "avx2" in _flags():
+    if "avx2" in _cpu_flags():
         assert run() == ["AVX2", "avx2", "AVX2"]
     assert run(ATEN_CPU_CAPABILITY="default")[:2] == ["DEFAULT", "default"]      # set by the user: kept
     native = run(SLIM_NATIVE_CPU_KERNELS="1")

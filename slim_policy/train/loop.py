@@ -51,7 +51,8 @@ from slim_policy.train.data import (Collate, build_dataset, language_encoder_for
 from slim_policy.train.diagnostics import collapse_diagnostics
 from slim_policy.train.latent_cache import LatentCache
 from slim_policy.train.optim import build_optimizer
-from slim_policy.train.options import TrainOptions, check_or_write_run, frame_cache_on, identity, resolve_configs
+from slim_policy.train.options import (TrainOptions, check_or_write_run, frame_cache_on, identity, resolve_configs,
+                                       write_run_record)
 from slim_policy.train.plots import read_metrics, write_plots
 from slim_policy.train.sampler import GlobalBatchSampler, derive_seed
 from slim_policy.train.schedule import set_learning_rates
@@ -257,8 +258,8 @@ def _prepare(opts: TrainOptions, d: ddp.Dist) -> _Session:
         else:
             tqdm.write(f"{run} holds checkpoints already: it resumes from its own, not from {opts.resume_from}")
     ddp.barrier(d)
-    at = latest_training_checkpoint(run)
-    at_step = int(at.name.split("_", 1)[1]) if at is not None else None
+    resumed = latest_training_checkpoint(run)
+    at_step = int(resumed.name.split("_", 1)[1]) if resumed is not None else None
     if d.main:
         check_or_write_run(run, ident, extra, write=True, data_changed=opts.data_changed, at_step=at_step)
     ddp.barrier(d)
@@ -266,7 +267,6 @@ def _prepare(opts: TrainOptions, d: ddp.Dist) -> _Session:
         check_or_write_run(run, ident, extra, write=False, data_changed=opts.data_changed, at_step=at_step)
     stats = _load_or_fit_stats(run, dataset, d, init_dir)
 
-    resumed = latest_training_checkpoint(run)
     # DINOv2 weights only on a fresh start: on a resume the checkpoint holds the (fine-tuned) encoder.
     model = build_model(model_cfg, device=d.device, seed=opts.seed,
                         vision_weights=opts.vision_weights if resumed is None else None).train()
@@ -314,9 +314,7 @@ def _record_stretch(run: Path, step: int) -> None:
         "from_step": step, "started_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "cpu": machine.get("cpu"), "cpu_kernels": describe_cpu_kernels(), "torch": torch.__version__,
         "python": platform.python_version()})
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(record, indent=2) + "\n")
-    tmp.replace(path)
+    write_run_record(path, record)
 
 
 def _loader(s: _Session) -> DataLoader:

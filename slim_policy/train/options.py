@@ -222,10 +222,14 @@ def check_or_write_run(run: Path, ident: dict[str, Any], extra: dict[str, Any], 
         return
     if write:
         run.mkdir(parents=True, exist_ok=True)
-        payload = {"format": RUN_FORMAT, "identity": ident, **extra}
-        tmp = path.with_suffix(".tmp")
-        tmp.write_text(json.dumps(payload, indent=2) + "\n")
-        tmp.replace(path)
+        write_run_record(path, {"format": RUN_FORMAT, "identity": ident, **extra})
+
+
+def write_run_record(path: Path, payload: dict[str, Any]) -> None:
+    """Write run.json whole or not at all (a temporary file renamed over it)."""
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(payload, indent=2) + "\n")
+    tmp.replace(path)
 
 
 def _record_data_change(path: Path, recorded: dict[str, Any], new: dict[str, Any], extra: dict[str, Any],
@@ -234,8 +238,5 @@ def _record_data_change(path: Path, recorded: dict[str, Any], new: dict[str, Any
               "from": {**{k: recorded["identity"].get(k) for k in fields}, "files": recorded.get("files")},
               "to": {**{k: new.get(k) for k in fields}, "files": extra.get("files"),
                      "files_sha256": [file_sha256(f) for f in extra.get("files", []) if Path(f).is_file()]}}
-    payload = {**recorded, **extra, "identity": {**recorded["identity"], **{k: new[k] for k in fields}},
-               "data_changes": recorded.get("data_changes", []) + [change]}
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(payload, indent=2) + "\n")
-    tmp.replace(path)
+    write_run_record(path, {**recorded, **extra, "identity": {**recorded["identity"], **{k: new[k] for k in fields}},
+                            "data_changes": recorded.get("data_changes", []) + [change]})

@@ -78,12 +78,13 @@ def _same_run_after_data_change(old: dict | None, run: Path) -> bool:
     """An older snapshot of ``run`` taken before a recorded data change (``train --data-changed``): the
     identities differ only in the data fields, and the run's data_changes start from the snapshot's data."""
     record = json.loads((run / "run.json").read_text())
-    changes, now = record.get("data_changes", []), record["identity"]
+    changes = record.get("data_changes", [])
     if not old or not changes:
         return False
     rest = lambda ident: {k: v for k, v in ident.items() if k not in DATA_FIELDS}
-    return rest(old) == rest(now) and any(c["from"].get("windows", old.get("windows")) == old.get("windows")
-                                          for c in changes)
+    # A change's "from" holds the data fields that changed (and the files); the snapshot's must be those.
+    left_old = lambda change: all(change["from"][k] == old.get(k) for k in DATA_FIELDS if k in change["from"])
+    return rest(old) == rest(record["identity"]) and any(left_old(c) for c in changes)
 
 
 def seed_run(out: Path, source: Path) -> Path:

@@ -81,8 +81,11 @@ def curve(run: Path, tasks: Sequence[str], conditions: Sequence[str], trials: in
     from slim_envs.leaderboard.stats import paired_difference
 
     points, spaced, previous = [], [], None
-    scored = {int(f.name.split("_", 1)[1]): f for f in (run / VAL_DIR).glob("step_*")
-              if _scores(f, tasks, conditions, trials) is not None}
+    scored = {}                                     # step -> (tasks, conditions, trials) scores
+    for folder in (run / VAL_DIR).glob("step_*"):
+        arr = _scores(folder, tasks, conditions, trials)
+        if arr is not None:
+            scored[int(folder.name.split("_", 1)[1])] = arr
     recorded = {step: point for step, point in _recorded_points(run, tasks, conditions, trials).items()
                 if step not in scored}
     for step in sorted(set(scored) | set(recorded)):
@@ -94,7 +97,7 @@ def curve(run: Path, tasks: Sequence[str], conditions: Sequence[str], trials: in
             if every is None or step % every == 0:
                 spaced = []
             continue
-        arr = _scores(scored[step], tasks, conditions, trials)
+        arr = scored[step]
         point: dict[str, Any] = {"step": step, "conditions": {}}
         for j, condition in enumerate(conditions):
             block = {"progress": round(float(arr[:, j].mean()) * 100, 2),
