@@ -110,6 +110,11 @@ def test_info_compare_names_the_demos_that_differ_from_another_set(ref, tmp_path
     out = capsys.readouterr().out
     assert f"{sup.PER_TASK - 1} of {sup.PER_TASK} demos identical" in out
     assert "demo_1: here" in out and "(same length, other values)" in out
+    broken = tmp_path / "broken_stats.json"
+    broken.write_text("{not json")
+    assert cli_main(["demos", "info", str(ref), "--compare", str(broken)]) == 2
+    assert f"{broken} is not a stats.json" in capsys.readouterr().err
+    assert (ref / "stats.json").read_text() == recorded.read_text()     # nothing overwritten on the error
 
 
 def test_cli_lists_the_demos_commands(capsys):

@@ -172,7 +172,10 @@ def _size(n: int) -> str:
 
 def compare(info: dict, other_stats: str) -> str:
     """Which demos of this directory differ from those recorded in another stats.json (steps, digest)."""
-    other = json.loads(Path(other_stats).read_text())
+    try:
+        other = json.loads(Path(other_stats).read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{other_stats} is not a stats.json (not JSON: {exc})") from None
     if "demo_digests" not in other:
         raise ValueError(f"{other_stats} records no per-demo digests (written by an older `demos info`)")
     lines, same, total = [], 0, 0
